@@ -45,8 +45,9 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP) ## Create or update .venv from pyproject.toml.
 
-demo: $(STAMP) ## Render the two 7x7 sphere grids, lit by the bundled HDR environment, into out/.
+demo: $(STAMP) ## Render the bundled glTF scene (IBL, shadowed sun and spot) and the sphere charts into out/.
 	mkdir -p out
+	$(BIN)/python -m jaxpbr render --size 1280x720 -o out/demo_scene.png
 	$(BIN)/python -m jaxpbr.demo --output out/spheres.png
 
 test: lint types unit doctest notebooks docs ## Everything CI runs, in this order.

@@ -20,6 +20,7 @@ nav:
   - Derivations: derivations.md
   - Results: results.md
   - Split-sum error: ibl_error.md
+  - Rendering: rendering.md
   - API:
       - jaxpbr.brdf: api/brdf.md
       - jaxpbr.sampling: api/sampling.md
@@ -32,6 +33,8 @@ nav:
       - jaxpbr.tonemap: api/tonemap.md
       - jaxpbr.fit: api/fit.md
       - jaxpbr.raster: api/raster.md
+      - jaxpbr.raster.deferred: api/deferred.md
+      - jaxpbr.raster.shadow: api/shadow.md
       - jaxpbr.texture: api/texture.md
       - jaxpbr.gltf: api/gltf.md
 

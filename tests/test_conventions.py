@@ -58,6 +58,8 @@ POSITIONAL_OPTIONS_ALLOWED: dict[str, str] = {}
 # not convention-checked and need no API page. Qualified name -> reason.
 PROGRAM_MODULES: dict[str, str] = {
     "jaxpbr.demo": "the command-line program behind `make demo` (python -m)",
+    "jaxpbr.cli": "the command-line renderer behind `python -m jaxpbr` (python -m)",
+    "jaxpbr.__main__": "the entry point of `python -m jaxpbr`",
 }
 
 # Types that carry neither dtype nor shape (jaxtyping's Float[Array, "..."] etc. do),

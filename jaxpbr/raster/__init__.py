@@ -40,6 +40,8 @@ References:
     https://registry.khronos.org/OpenGL/specs/gl/glspec46.core.pdf
 """
 
+from jaxpbr.raster import deferred as deferred
+from jaxpbr.raster import shadow as shadow
 from jaxpbr.raster.camera import look_at as look_at
 from jaxpbr.raster.camera import orthographic as orthographic
 from jaxpbr.raster.camera import perspective as perspective
@@ -61,11 +63,13 @@ __all__ = [
     "Visibility",
     "build_gbuffer",
     "clip_near_plane",
+    "deferred",
     "icosphere",
     "interpolate",
     "look_at",
     "orthographic",
     "perspective",
     "rasterize",
+    "shadow",
     "transform_points",
 ]

@@ -71,6 +71,23 @@ class GBuffer:
         perceptual_roughness: Perceptual roughness (factor x green channel).
         occlusion: Ambient occlusion, ``1 + strength (texel_r - 1)``.
         emissive: Linear emitted radiance: factor x strength x texture.
+        ior: KHR_materials_ior index of refraction; like every field below it
+            is set only when the scene uses its extension (else ``None``), and
+            holds the extension's default on materials without it. Pixels of
+            KHR_materials_pbrSpecularGlossiness materials hold ``inf`` here
+            (f0 = 1, scaled by ``specular_color``: the exact conversion of
+            :meth:`jaxpbr.brdf.SpecularGlossinessMaterial.to_metallic_roughness`).
+        specular_factor: KHR_materials_specular ``specular`` (factor x alpha of
+            its texture).
+        specular_color: KHR_materials_specular colour (factor x texture), or the
+            specular colour of a specular-glossiness material.
+        clearcoat: KHR_materials_clearcoat factor x red channel.
+        clearcoat_roughness: Clearcoat perceptual roughness (factor x green).
+        sheen_color: KHR_materials_sheen colour (factor x texture).
+        sheen_roughness: Sheen perceptual roughness (factor x alpha channel).
+        anisotropy_strength: KHR_materials_anisotropy strength (factor x blue
+            channel; the direction texture (red, green) is not sampled).
+        anisotropy_rotation: ``anisotropyRotation``, radians.
     """
 
     mask: Bool[Array, "*batch height width"]
@@ -94,6 +111,15 @@ class GBuffer:
     perceptual_roughness: Float[Array, "*batch height width"] | None = None
     occlusion: Float[Array, "*batch height width"] | None = None
     emissive: Float[Array, "*batch height width 3"] | None = None
+    ior: Float[Array, "*batch height width"] | None = None
+    specular_factor: Float[Array, "*batch height width"] | None = None
+    specular_color: Float[Array, "*batch height width 3"] | None = None
+    clearcoat: Float[Array, "*batch height width"] | None = None
+    clearcoat_roughness: Float[Array, "*batch height width"] | None = None
+    sheen_color: Float[Array, "*batch height width 3"] | None = None
+    sheen_roughness: Float[Array, "*batch height width"] | None = None
+    anisotropy_strength: Float[Array, "*batch height width"] | None = None
+    anisotropy_rotation: Float[Array, "*batch height width"] | None = None
 
 
 def build_gbuffer(
@@ -343,11 +369,15 @@ def build_scene_gbuffer(
     :func:`jaxpbr.texture.apply_normal_map` of the normal texture over the
     interpolated normal and tangent. A double-sided material seen from the back
     has its normal, geometric normal and tangent frame flipped (the glTF sample
-    viewer's convention: :math:`n, t, b \to -n, -t, -b`). Specular-glossiness
-    materials' factors are in :class:`jaxpbr.gltf.SceneMaterials` (look them up
-    with ``material_id``); their pixels hold glTF's default metallic-roughness
-    values here, as do the extension parameters (clearcoat, sheen, ...), whose
-    textures are loaded but not sampled by this function.
+    viewer's convention: :math:`n, t, b \to -n, -t, -b`). The extension
+    parameters (ior, specular, clearcoat, sheen, anisotropy strength: factor x
+    texture channel as each extension defines it) are set when the scene uses
+    the extension. Specular-glossiness materials are converted exactly
+    (:meth:`jaxpbr.brdf.SpecularGlossinessMaterial.to_metallic_roughness`:
+    metallic 0, ``base_color = diffuse (1 - max(specular))``, perceptual
+    roughness ``1 - glossiness``, ``ior = inf`` and ``specular_color =
+    specular``). Not sampled: the clearcoat normal texture and the anisotropy
+    direction texture.
 
     Gradient contract: that of :func:`build_gbuffer` for the vertex attributes
     and of :func:`jaxpbr.texture.texture` for the textured parameters (w.r.t.
@@ -450,6 +480,57 @@ def build_scene_gbuffer(
         sel = mask if x.ndim == mask.ndim else mask[..., None]
         return jnp.where(sel, x, jnp.zeros_like(x))
 
+    used = set(scene.info.extensions_used)
+    base_color = rgba[..., :3]
+    metallic = m.metallic_factor[mat] * mr[..., 2]
+    roughness = m.roughness_factor[mat] * mr[..., 1]
+    ext: dict[str, Array] = {}
+    spec_gloss = "KHR_materials_pbrSpecularGlossiness" in used
+    if "KHR_materials_ior" in used or spec_gloss:
+        ext["ior"] = m.ior[mat]
+    if "KHR_materials_specular" in used or spec_gloss:
+        sp, _ = _sample_slot(scene, "specular", mat, mask, uvs, 1.0)
+        spc, _ = _sample_slot(scene, "specular_color", mat, mask, uvs, 1.0)
+        ext["specular_factor"] = m.specular_factor[mat] * sp[..., 3]
+        ext["specular_color"] = m.specular_color_factor[mat] * spc[..., :3]
+    if spec_gloss:
+        # KHR_materials_pbrSpecularGlossiness: diffuse = factor x texture (its
+        # alpha is the material's), specular and glossiness = factors x the
+        # specularGlossiness texture's RGB and A; then the exact conversion of
+        # brdf.SpecularGlossinessMaterial.to_metallic_roughness.
+        sg = m.specular_glossiness[mat] & mask
+        dif, _ = _sample_slot(scene, "diffuse", mat, mask, uvs, 1.0)
+        sgt, _ = _sample_slot(scene, "specular_glossiness", mat, mask, uvs, 1.0)
+        diffuse = m.diffuse_factor[mat] * dif * base.color
+        specular = m.sg_specular_factor[mat] * sgt[..., :3]
+        gloss = m.glossiness_factor[mat] * sgt[..., 3]
+        sel = sg[..., None]
+        converted = diffuse[..., :3] * (1.0 - jnp.max(specular, axis=-1))[..., None]
+        base_color = jnp.where(sel, converted, base_color)
+        alpha = jnp.where(sg & ~opaque, diffuse[..., 3], alpha)
+        alpha_mask = mask & (~is_mask | (alpha >= m.alpha_cutoff[mat]))
+        metallic = jnp.where(sg, 0.0, metallic)
+        roughness = jnp.where(sg, 1.0 - gloss, roughness)
+        ext["ior"] = jnp.where(sg, jnp.inf, ext["ior"])
+        ext["specular_factor"] = jnp.where(sg, 1.0, ext["specular_factor"])
+        ext["specular_color"] = jnp.where(sel, specular, ext["specular_color"])
+    if "KHR_materials_clearcoat" in used:
+        cc, _ = _sample_slot(scene, "clearcoat", mat, mask, uvs, 1.0)
+        ccr, _ = _sample_slot(scene, "clearcoat_roughness", mat, mask, uvs, 1.0)
+        ext["clearcoat"] = m.clearcoat_factor[mat] * cc[..., 0]
+        ext["clearcoat_roughness"] = m.clearcoat_roughness_factor[mat] * ccr[..., 1]
+    if "KHR_materials_sheen" in used:
+        shc, _ = _sample_slot(scene, "sheen_color", mat, mask, uvs, 1.0)
+        shr, _ = _sample_slot(scene, "sheen_roughness", mat, mask, uvs, 1.0)
+        ext["sheen_color"] = m.sheen_color_factor[mat] * shc[..., :3]
+        ext["sheen_roughness"] = m.sheen_roughness_factor[mat] * shr[..., 3]
+    if "KHR_materials_anisotropy" in used:
+        an, _ = _sample_slot(scene, "anisotropy", mat, mask, uvs, 1.0)
+        ext["anisotropy_strength"] = m.anisotropy_strength[mat] * an[..., 2]
+        ext["anisotropy_rotation"] = m.anisotropy_rotation[mat]
+    # Background pixels hold zeros, as in every field (an ior of 0 there too).
+    ext = {k: masked(v) for k, v in ext.items()}
+
     return dataclasses.replace(
         base,
         uv=uvs[0].values,
@@ -461,11 +542,12 @@ def build_scene_gbuffer(
         geometric_normal=geometric,
         tangent=masked(tangent),
         shading_normal=masked(shading),
-        base_color=masked(rgba[..., :3]),
+        base_color=masked(base_color),
         alpha=alpha,
         alpha_mask=alpha_mask,
-        metallic=masked(m.metallic_factor[mat] * mr[..., 2]),
-        perceptual_roughness=masked(m.roughness_factor[mat] * mr[..., 1]),
+        metallic=masked(metallic),
+        perceptual_roughness=masked(roughness),
         occlusion=masked(1.0 + m.occlusion_strength[mat] * (occ[..., 0] - 1.0)),
         emissive=masked(m.emissive_factor[mat] * emi[..., :3]),
+        **ext,
     )

@@ -1,0 +1,1075 @@
+r"""Deferred shading of G-buffers, and rendering of glTF scenes in batches.
+
+A frame is the composition of the library's primitives, each a separate public
+function the caller may use alone:
+
+1. :func:`jaxpbr.raster.gbuffer.rasterize_scene` and
+   :func:`~jaxpbr.raster.gbuffer.build_scene_gbuffer`: the visible surface and its
+   material parameters per pixel;
+2. :func:`shade_gbuffer`: the radiance leaving each pixel's surface towards the
+   camera: punctual lights (KHR_lights_punctual, with shadow maps from
+   :mod:`jaxpbr.raster.shadow`), polygonal area lights (:mod:`jaxpbr.ltc`), image-based
+   lighting (:mod:`jaxpbr.ibl`) and emission, with the environment behind the
+   geometry;
+3. :func:`jaxpbr.tonemap.display`: exposure, tone curve, sRGB encode.
+
+:func:`render_scene` runs 1-2 for one view or a batch of views, and
+:func:`render_batch` maps it over any batch axis (views, materials, lights,
+environments) on one device or sharded over several with :mod:`jax.sharding`.
+
+**Units.** Punctual lights are in KHR_lights_punctual's photometric units:
+directional lights in lux (lm/m²), point and spot lights in candela (lm/sr), so
+that a point light delivers :math:`I/d^2` lux at distance ``d``. Radiance comes
+out in nits (cd/m²) for them. An HDR environment map has no absolute scale
+(Poly Haven maps are relative radiance): :attr:`Environment.intensity`
+multiplies it, and choosing it, like the exposure, is the user's. Area lights
+are in the units of their radiance.
+
+**Frames.** World space is glTF's (right-handed, +y up, metres), which is also
+:mod:`jaxpbr.envmap`'s, so environments need no rotation. View and projection
+matrices are :mod:`jaxpbr.raster`'s (OpenGL clip space).
+
+**Not modelled.** Point lights cast no shadows (they would need cube shadow
+maps); IBL and area lights shade the base layer, with clearcoat and sheen
+layered on IBL (below) but not on area lights; anisotropy is isotropic under
+IBL and area lights; ``MASK`` materials' discarded pixels show the background,
+not the surface behind them (a second layer would need depth peeling);
+``BLEND`` materials are opaque.
+
+References:
+    The Khronos Group. "KHR_lights_punctual", glTF 2.0 extension, 2018.
+    https://github.com/KhronosGroup/glTF/tree/main/extensions/2.0/Khronos/KHR_lights_punctual
+
+    Guy, Agopian. "Physically Based Rendering in Filament", sections 4.9
+    (clear coat), 5.2 (punctual lights) and 5.3 (image based lights).
+    https://google.github.io/filament/Filament.html
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
+
+from jaxpbr import brdf, envmap, gltf, ibl, ltc
+from jaxpbr._math import dot, safe_normalize, squared_norm
+from jaxpbr.raster import shadow
+from jaxpbr.raster._pytree import register
+from jaxpbr.raster.camera import look_at, perspective, transform_points
+from jaxpbr.raster.gbuffer import GBuffer, build_scene_gbuffer, rasterize_scene
+
+__all__ = [
+    "IRRADIANCE_MODES",
+    "Environment",
+    "Frame",
+    "camera_rays",
+    "gbuffer_material",
+    "orbit_cameras",
+    "prepare_environment",
+    "punctual_light_incidence",
+    "render_batch",
+    "render_scene",
+    "scene_bounds",
+    "scene_camera",
+    "shade_gbuffer",
+    "shadow_maps",
+]
+
+#: How :func:`prepare_environment` represents the irradiance: 9 SH coefficients,
+#: SH plus the brightest texels as directional terms
+#: (:func:`jaxpbr.ibl.sh_project_with_lights`), or an irradiance cube.
+IRRADIANCE_MODES = ("sh", "sh_lights", "cube")
+
+# Distance below which a point or spot light's inverse-square falloff is held
+# constant (metres): the singularity at the light is not physical (a real bulb
+# has a size), 1 mm is far below any glTF scene's scale, and it bounds the
+# falloff at 1e6 (finite in float16 after the light's intensity is applied).
+_MIN_LIGHT_DISTANCE = 1e-3
+# KHR_lights_punctual's reference code: max(0.001, cos(inner) - cos(outer)), so
+# that equal cone angles give a hard but finite spot edge.
+_MIN_CONE_COS_DIFFERENCE = 1e-3
+# Light type indices (jaxpbr.gltf.LIGHT_TYPES).
+_DIRECTIONAL, _POINT, _SPOT = (gltf.LIGHT_TYPES.index(t) for t in gltf.LIGHT_TYPES)
+# glTF's KHR_materials_ior default, used on background pixels (whose ior is 0 in
+# the G-buffer) so that their material is valid.
+_DEFAULT_IOR = 1.5
+# The split sum's n.v floor (as jaxpbr.ibl.shade_ibl's): the DFG tables start
+# there, and grazing pixels of a rasterised surface reach 0.
+_MIN_N_DOT_V = 1e-4
+# Clearcoat f0: an ior of 1.5 (KHR_materials_clearcoat: "the clearcoat layer's
+# index of refraction is fixed at 1.5").
+_CLEARCOAT_F0 = 0.04
+
+
+# ----------------------------------------------------------------------------------
+# Lights
+
+
+def punctual_light_incidence(
+    lights: gltf.Lights,
+    position: Float[ArrayLike, "*#batch 3"],
+) -> tuple[Float[Array, "*batch 3"], Float[Array, "*batch 3"]]:
+    r"""Direction to each punctual light and the irradiance it delivers.
+
+    For a light of colour :math:`c` and intensity :math:`I` (KHR_lights_punctual):
+
+    .. math::
+
+        E_\perp = c\,I \times \begin{cases}
+            1 & \text{directional (lux)} \\
+            \dfrac{w(d)}{d^2} & \text{point (candela)} \\
+            \dfrac{w(d)}{d^2}\,\mathrm{clip}_{[0, 1]}\big(s\,(\cos\theta_s -
+            \cos\theta_o)\big)^2 & \text{spot (candela)}
+        \end{cases},\quad
+        w(d) = \mathrm{clip}_{[0,1]}\big(1 - (d / r)^4\big),
+
+    with ``d`` the distance to the light (at least 1 mm), ``r`` its range
+    (:math:`w = 1` for an infinite range), :math:`\theta_s` the angle between
+    the spot axis and the direction from the light to the point, and
+    :math:`s = 1 / \max(10^{-3}, \cos\theta_i - \cos\theta_o)` the extension's
+    reference attenuation between the inner and outer cone angles. ``l`` points
+    from the surface to the light (``-direction`` for directional lights).
+    :func:`jaxpbr.brdf.shade_punctual` takes ``(l, E_perp)``.
+
+    Args:
+        lights: The lights; their batch shape (e.g. ``(num_lights,)``)
+            broadcasts against ``position``'s, so pass ``position[..., None, :]``
+            for every light at every point.
+        position: Surface points, world space, metres.
+
+    Returns:
+        ``(l, irradiance)``: unit directions to the lights and RGB irradiance
+        at normal incidence (lux for photometric lights).
+
+    Gradient contract:
+        Differentiable in the position and every light parameter; the range
+        window and the spot cone have zero gradient where they clamp, and the
+        falloff is constant (zero gradient in the distance) within 1 mm.
+
+    References:
+        The Khronos Group. "KHR_lights_punctual", sections "Range Property" and
+        "Inner and Outer Cone Angles".
+
+    Examples:
+        >>> lights = gltf.Lights(
+        ...     kind=jnp.array([1]), color=jnp.ones((1, 3)),
+        ...     intensity=jnp.array([100.0]), range=jnp.array([jnp.inf]),
+        ...     position=jnp.array([[0.0, 2.0, 0.0]]),
+        ...     direction=jnp.array([[0.0, -1.0, 0.0]]),
+        ...     inner_cone_angle=jnp.zeros(1), outer_cone_angle=jnp.full(1, 0.785))
+        >>> l, e = punctual_light_incidence(lights, jnp.zeros((1, 3)))
+        >>> l.tolist(), round(float(e[0, 0]), 3)  # 100 cd at 2 m: 25 lux
+        ([[0.0, 1.0, 0.0]], 25.0)
+    """
+    p = jnp.asarray(position)
+    if p.ndim == 0 or p.shape[-1] != 3:
+        raise ValueError(f"position must have shape (..., 3), got shape {p.shape}")
+    dtype = jnp.result_type(p, lights.intensity)
+    try:
+        batch = jnp.broadcast_shapes(p.shape[:-1], lights.kind.shape)
+    except ValueError:
+        raise ValueError(
+            f"position's batch {p.shape[:-1]} does not broadcast against the "
+            f"lights' {lights.kind.shape}"
+        ) from None
+
+    def scalar(x: Array) -> Array:
+        return jnp.broadcast_to(x, batch).astype(dtype)
+
+    def vector(x: Array) -> Array:
+        return jnp.broadcast_to(x, (*batch, 3)).astype(dtype)
+
+    p = vector(p)
+    to_light = vector(lights.position) - p
+    d2 = jnp.maximum(squared_norm(to_light), _MIN_LIGHT_DISTANCE**2)
+    dist = jnp.sqrt(d2)
+    axis = safe_normalize(vector(lights.direction))
+    kind = jnp.broadcast_to(lights.kind, batch)
+    directional = (kind == _DIRECTIONAL)[..., None]
+    l = jnp.where(directional, -axis, to_light / dist[..., None])
+    # dist / inf = 0: an unbounded light has no window.
+    window = jnp.clip(1.0 - (dist / scalar(lights.range)) ** 4, 0.0, 1.0)
+    cos_outer = jnp.cos(scalar(lights.outer_cone_angle))
+    cos_inner = jnp.cos(scalar(lights.inner_cone_angle))
+    scale = 1.0 / jnp.maximum(_MIN_CONE_COS_DIFFERENCE, cos_inner - cos_outer)
+    cone = jnp.clip((dot(axis, -l) - cos_outer) * scale, 0.0, 1.0) ** 2
+    local = window / d2 * jnp.where(kind == _SPOT, cone, 1.0)
+    attenuation = jnp.where(kind == _DIRECTIONAL, 1.0, local)
+    irradiance = (
+        vector(lights.color) * (scalar(lights.intensity) * attenuation)[..., None]
+    )
+    return l, irradiance
+
+
+def _light_rows(lights: gltf.Lights) -> int:
+    if lights.kind.ndim != 1:
+        raise ValueError(
+            f"lights must have one batch axis (num_lights,), got kind of shape "
+            f"{lights.kind.shape}; vmap over further axes"
+        )
+    return int(lights.kind.shape[0])
+
+
+# ----------------------------------------------------------------------------------
+# Environment
+
+
+@register
+@dataclasses.dataclass(frozen=True)
+class Environment:
+    """Everything image-based lighting needs, precomputed once (a pytree).
+
+    Attributes:
+        radiance: The equirectangular map ``(h, 2h, 3)``, linear, shown behind
+            the geometry (times ``intensity``).
+        prefiltered: Prefiltered specular radiance
+            (:func:`jaxpbr.ibl.prefilter_specular`).
+        irradiance: SH coefficients ``(9, 3)``, an :class:`jaxpbr.ibl.SHLighting`
+            or an irradiance cube.
+        dfg_table: DFG table (:func:`jaxpbr.ibl.dfg_lut`, with sheen).
+        intensity: Scale of the map's radiance (scalar), e.g. to balance a
+            relative-radiance HDR against photometric lights.
+    """
+
+    radiance: Float[Array, "env_height env_width 3"]
+    prefiltered: envmap.CubeMap
+    irradiance: Any
+    dfg_table: ibl.DFGTable
+    intensity: Float[Array, ""]
+
+
+# Size of the DFG table built when none is given: 64 x 64 keeps the furnace
+# within 1 % for n.v >= 0.05 (docs/results.md) and builds in seconds.
+_DEFAULT_DFG_SIZE = 64
+
+
+@functools.cache
+def _default_dfg_table() -> ibl.DFGTable:
+    # Built once per process, eagerly even when first needed inside a jit trace
+    # (a cached tracer would leak out of it).
+    with jax.ensure_compile_time_eval():
+        return ibl.dfg_lut(size=_DEFAULT_DFG_SIZE)
+
+
+def _power_preserving_size(height: int, prefilter_size: int) -> int:
+    # Source cube faces of at least twice the prefiltered size and at least the
+    # map's height: bilinear resampling then oversamples the map, so a small
+    # bright source (the sun) keeps its power, as jaxpbr.demo measured (split
+    # sum against Monte Carlo: 8 % median error with coarser faces, 3 % with
+    # these).
+    size = 2 * prefilter_size
+    while size < height:
+        size *= 2
+    return size
+
+
+@functools.partial(
+    jax.jit, static_argnames=("prefilter_size", "num_samples", "irradiance")
+)
+def _prefilter_environment(
+    env: Array, *, prefilter_size: int, num_samples: int, irradiance: str
+) -> tuple[envmap.CubeMap, Any]:
+    # One program (eager dispatch would compile each of the prefilter's few
+    # dozen operations separately).
+    source = envmap.equirect_to_cube(
+        env, size=_power_preserving_size(env.shape[0], prefilter_size)
+    )
+    prefiltered = ibl.prefilter_specular(
+        source, size=prefilter_size, num_samples=num_samples
+    )
+    diffuse: Any
+    if irradiance == "sh":
+        diffuse = ibl.sh_project(env)
+    elif irradiance == "sh_lights":
+        diffuse = ibl.sh_project_with_lights(env)
+    else:
+        diffuse = ibl.irradiance_cube(source, size=16)
+    return prefiltered, diffuse
+
+
+def prepare_environment(
+    radiance: Float[ArrayLike, "env_height env_width 3"],
+    *,
+    intensity: float = 1.0,
+    prefilter_size: int = 64,
+    num_samples: int = 64,
+    irradiance: str = "sh_lights",
+    dfg_size: int = _DEFAULT_DFG_SIZE,
+    dfg_table: ibl.DFGTable | None = None,
+) -> Environment:
+    r"""Precomputes the image-based lighting of an equirectangular HDR map.
+
+    The map is resampled to a cube (faces of at least ``2 prefilter_size`` and
+    the map's height, so that small bright sources keep their power),
+    prefiltered with :func:`jaxpbr.ibl.prefilter_specular` (GGX, ``num_samples``
+    per texel), its irradiance projected as ``irradiance`` says
+    (:data:`IRRADIANCE_MODES`; ``"sh_lights"``, the default, keeps the 32
+    brightest texels exact, which is within 1 % of the true irradiance on the
+    sunny maps where plain SH is 10-50 % off, ``docs/results.md``), and a DFG
+    table with the sheen albedo built (:func:`jaxpbr.ibl.dfg_lut`).
+
+    Args:
+        radiance: Linear RGB equirectangular map (e.g.
+            :func:`jaxpbr.envmap.load_environment`).
+        intensity: Multiplier of the map's radiance, >= 0.
+        prefilter_size: Face size of the prefiltered cube (a power of two).
+        num_samples: GGX samples per prefiltered texel.
+        irradiance: A name in :data:`IRRADIANCE_MODES`.
+        dfg_size: Size of the DFG table built when ``dfg_table`` is ``None``.
+        dfg_table: A DFG table to reuse (needs the sheen column for sheen
+            materials).
+
+    Returns:
+        The environment.
+
+    Raises:
+        ValueError: For an unknown ``irradiance`` mode, a negative intensity or
+            a map that is not ``(h, 2h, 3)``.
+
+    Examples:
+        >>> env = prepare_environment(jnp.ones((16, 32, 3)), prefilter_size=8,
+        ...                           num_samples=16, irradiance="sh", dfg_size=16)
+        >>> env.prefiltered.levels[0].shape
+        (6, 8, 8, 3)
+    """
+    if irradiance not in IRRADIANCE_MODES:
+        raise ValueError(
+            f"irradiance must be one of {IRRADIANCE_MODES}, got {irradiance!r}"
+        )
+    if not (math.isfinite(intensity) and intensity >= 0):
+        raise ValueError(f"intensity must be finite and >= 0, got {intensity!r}")
+    env = jnp.asarray(radiance)
+    if env.ndim != 3 or env.shape[2] != 3 or env.shape[1] != 2 * env.shape[0]:
+        raise ValueError(
+            f"radiance must be an equirectangular RGB map (h, 2h, 3), got shape "
+            f"{env.shape}"
+        )
+    prefiltered, diffuse = _prefilter_environment(
+        env,
+        prefilter_size=prefilter_size,
+        num_samples=num_samples,
+        irradiance=irradiance,
+    )
+    if dfg_table is not None:
+        table = dfg_table
+    elif dfg_size == _DEFAULT_DFG_SIZE:
+        table = _default_dfg_table()
+    else:
+        table = ibl.dfg_lut(size=dfg_size)
+    return Environment(
+        radiance=env,
+        prefiltered=prefiltered,
+        irradiance=diffuse,
+        dfg_table=table,
+        intensity=jnp.asarray(intensity, env.dtype),
+    )
+
+
+# ----------------------------------------------------------------------------------
+# Shading
+
+
+def gbuffer_material(gbuffer: GBuffer) -> brdf.MetallicRoughnessMaterial:
+    """The per-pixel material of a scene G-buffer, with its extensions.
+
+    Args:
+        gbuffer: From :func:`jaxpbr.raster.gbuffer.build_scene_gbuffer` (its
+            ``base_color``, ``metallic`` and ``perceptual_roughness`` are
+            required; the extension fields are used where set).
+
+    Returns:
+        A material of the G-buffer's batch shape ``(*batch, height, width)``;
+        background pixels hold a valid default.
+
+    Raises:
+        ValueError: If the G-buffer has no material fields (build it with
+            ``build_scene_gbuffer``, or pass a material to :func:`shade_gbuffer`).
+    """
+    g = gbuffer
+    if g.base_color is None or g.metallic is None or g.perceptual_roughness is None:
+        raise ValueError(
+            "gbuffer has no material fields (base_color, metallic, "
+            "perceptual_roughness); build it with build_scene_gbuffer or pass "
+            "material="
+        )
+    optional: dict[str, Any] = {}
+    if g.ior is not None:
+        optional["ior"] = jnp.where(g.mask, g.ior, _DEFAULT_IOR)
+    if g.specular_factor is not None:
+        optional["specular_factor"] = g.specular_factor
+        optional["specular_color"] = g.specular_color
+    if g.clearcoat is not None:
+        optional["clearcoat"] = g.clearcoat
+        optional["clearcoat_perceptual_roughness"] = g.clearcoat_roughness
+    if g.sheen_color is not None:
+        optional["sheen_color"] = g.sheen_color
+        optional["sheen_perceptual_roughness"] = g.sheen_roughness
+    if g.anisotropy_strength is not None:
+        optional["anisotropy_strength"] = g.anisotropy_strength
+        optional["anisotropy_rotation"] = g.anisotropy_rotation
+    return brdf.MetallicRoughnessMaterial(
+        g.base_color, g.metallic, g.perceptual_roughness, **optional
+    )
+
+
+def _base_layer(m: brdf.MetallicRoughnessMaterial) -> brdf.MetallicRoughnessMaterial:
+    return dataclasses.replace(
+        m,
+        clearcoat=None,
+        clearcoat_perceptual_roughness=None,
+        sheen_color=None,
+        sheen_perceptual_roughness=None,
+        anisotropy_strength=None,
+        anisotropy_rotation=None,
+        diffuse_transmission=None,
+        diffuse_transmission_color=None,
+    )
+
+
+def _shade_environment(
+    m: brdf.MetallicRoughnessMaterial,
+    n: Array,
+    v: Array,
+    env: Environment,
+    occlusion: Array | None,
+    multiple_scattering: str,
+) -> Array:
+    # The base layer by the split sum (ibl.shade_ibl); the glTF sample viewer's
+    # layering for the extensions: sheen adds prefiltered radiance at the sheen
+    # roughness times sheen colour and albedo, and scales the base by
+    # 1 - max(sheen) E_sheen (KHR_materials_sheen, "albedo scaling"); a
+    # clearcoat adds its own split-sum specular (f0 = 0.04, the coat's normal
+    # taken as the base's) and scales what is below by 1 - c F_c(n.v)
+    # (KHR_materials_clearcoat; Filament section 4.9.4).
+    n_dot_v = jnp.clip(dot(n, v), _MIN_N_DOT_V, 1.0)
+
+    def prefiltered(roughness: Array) -> Array:
+        alpha = brdf.perceptual_roughness_to_alpha(roughness)
+        r = ibl.specular_dominant_direction(
+            n, 2.0 * dot(n, v)[..., None] * n - v, alpha
+        )
+        level = ibl.roughness_to_mip(roughness, num_levels=env.prefiltered.num_levels)
+        radiance = envmap.lookup_cube_trilinear(env.prefiltered, r, level)
+        return radiance * ibl.horizon_occlusion(r, n)[..., None]
+
+    out = ibl.shade_ibl(
+        _base_layer(m),
+        n,
+        v,
+        prefiltered=env.prefiltered,
+        irradiance=env.irradiance,
+        dfg_table=env.dfg_table,
+        multiple_scattering=multiple_scattering,
+        specular_occlusion=occlusion,
+        diffuse_occlusion=occlusion,
+    )
+    if m.sheen_color is not None:
+        assert m.sheen_perceptual_roughness is not None
+        sheen_roughness = m.sheen_perceptual_roughness
+        e_sheen = ibl.lookup_sheen_albedo(env.dfg_table, n_dot_v, sheen_roughness)
+        scale = 1.0 - jnp.max(m.sheen_color, axis=-1) * e_sheen
+        sheen = prefiltered(sheen_roughness) * m.sheen_color * e_sheen[..., None]
+        out = out * scale[..., None] + sheen
+    if m.clearcoat is not None:
+        assert m.clearcoat_perceptual_roughness is not None
+        coat_roughness = m.clearcoat_perceptual_roughness
+        fc = brdf.fresnel_schlick(n_dot_v, _CLEARCOAT_F0) * m.clearcoat
+        e_coat = ibl.specular_albedo(
+            env.dfg_table, n_dot_v, coat_roughness, jnp.full(3, _CLEARCOAT_F0)
+        )
+        coat = prefiltered(coat_roughness) * e_coat * m.clearcoat[..., None]
+        out = out * (1.0 - fc)[..., None] + coat
+    return out * env.intensity
+
+
+def shade_gbuffer(
+    gbuffer: GBuffer,
+    v: Float[ArrayLike, "*#pixels 3"],
+    *,
+    material: brdf.MetallicRoughnessMaterial | None = None,
+    lights: gltf.Lights | None = None,
+    light_visibility: Float[ArrayLike, "num_lights *#batch height width"] | None = None,
+    area_lights: ltc.AreaLight | None = None,
+    ltc_table: ltc.LTCTable | None = None,
+    environment: Environment | None = None,
+    background: Float[ArrayLike, "*#background 3"] | None = None,
+    multiple_scattering: str = "kulla_conty2017",
+    dfg_table: ibl.DFGTable | None = None,
+) -> Float[Array, "*batch height width 3"]:
+    r"""Radiance towards the camera of every pixel of a G-buffer (deferred shading).
+
+    .. math:: L_o = \sum_k V_k\,f_r(v, l_k)\,E_k\,(n\cdot l_k)
+       + \sum_j L_{LTC,j} + L_{IBL} + L_e
+
+    over the punctual lights (:func:`punctual_light_incidence` and
+    :func:`jaxpbr.brdf.shade_punctual`, the full model with the material's
+    extensions, compensated for multiple scattering), each weighted by its
+    shadow visibility :math:`V_k` (e.g. :func:`jaxpbr.raster.shadow.shadow_visibility`);
+    the area lights (:func:`jaxpbr.ltc.shade_area_light`, base layer: specular
+    and Lambert); the environment (:func:`jaxpbr.ibl.shade_ibl`, occluded by
+    the G-buffer's ambient occlusion, with the clearcoat and sheen layered on
+    top as the glTF sample viewer does, times :attr:`Environment.intensity`);
+    and the emission. Background pixels get ``background``, or the environment
+    seen along ``-v`` (black without either).
+
+    Lights are accumulated one at a time in a ``lax.scan`` (memory of one light,
+    not of all), so thousands of lights cost time, not memory.
+
+    Args:
+        gbuffer: A G-buffer with ``position``, ``mask`` and a normal (the
+            ``shading_normal`` if set, else ``normal``).
+        v: Unit directions from the surface to the camera (``-camera_rays``),
+            broadcasting against the G-buffer's ``(*batch, height, width)``.
+        material: The per-pixel material; ``None`` reads it from the G-buffer
+            (:func:`gbuffer_material`).
+        lights: Punctual lights with one batch axis ``(num_lights,)``.
+        light_visibility: Shadow visibility in ``[0, 1]`` per light and pixel;
+            ``None`` = unshadowed.
+        area_lights: Polygonal lights with one batch axis.
+        ltc_table: The LTC table (default :func:`jaxpbr.ltc.shipped_table`).
+        environment: Image-based lighting.
+        background: Radiance of the background pixels (broadcasting against
+            the image, e.g. one RGB colour).
+        multiple_scattering: Name in :data:`jaxpbr.brdf.MULTIPLE_SCATTERING_MODES`.
+        dfg_table: DFG table of the compensation of punctual lights (default: the
+            environment's; one is built when neither is given and the mode
+            needs it).
+
+    Returns:
+        Linear HDR radiance, ``(*batch, height, width, 3)``.
+
+    Raises:
+        ValueError: If the G-buffer lacks a normal or material, the lights do
+            not have one batch axis, or ``light_visibility`` does not match them.
+
+    Gradient contract:
+        Differentiable in every G-buffer field that shading reads (so through
+        :func:`~jaxpbr.raster.gbuffer.build_scene_gbuffer` in texels, factors,
+        vertex attributes), the material, the lights, the visibility and the
+        environment's arrays, as the functions it composes; ``mask`` selects.
+
+    Examples:
+        >>> from jaxpbr.raster import GBuffer
+        >>> g = GBuffer(mask=jnp.ones((1, 1), bool), triangle_id=jnp.zeros((1, 1), int),
+        ...             depth=jnp.zeros((1, 1)), position=jnp.zeros((1, 1, 3)),
+        ...             normal=jnp.array([[[0.0, 1.0, 0.0]]]))
+        >>> white = brdf.MetallicRoughnessMaterial([1.0, 1.0, 1.0], 0.0, 1.0)
+        >>> sun = gltf.Lights(
+        ...     kind=jnp.array([0]), color=jnp.ones((1, 3)), intensity=jnp.array([3.0]),
+        ...     range=jnp.array([jnp.inf]), position=jnp.zeros((1, 3)),
+        ...     direction=jnp.array([[0.0, -1.0, 0.0]]),
+        ...     inner_cone_angle=jnp.zeros(1), outer_cone_angle=jnp.full(1, 0.785))
+        >>> out = shade_gbuffer(g, g.normal, material=white, lights=sun,
+        ...                     multiple_scattering="none")
+        >>> # 3 lux on a white rough dielectric: Lambert's 3/pi plus a little specular.
+        >>> round(float(out[0, 0, 0]) * math.pi / 3.0, 2)
+        1.01
+    """
+    g = gbuffer
+    n = g.shading_normal if g.shading_normal is not None else g.normal
+    if n is None:
+        raise ValueError("gbuffer has no normal (shading_normal or normal)")
+    m = gbuffer_material(g) if material is None else material
+    if isinstance(m, brdf.SpecularGlossinessMaterial):
+        m = m.to_metallic_roughness()
+    v = jnp.asarray(v)
+    dtype = jnp.result_type(g.position, v)
+    batch = g.mask.shape
+    m = jax.tree_util.tree_map(lambda x: x.astype(dtype), m.broadcast_to(batch))
+    n = jnp.broadcast_to(n, (*batch, 3)).astype(dtype)
+    v = jnp.broadcast_to(v, (*batch, 3)).astype(dtype)
+    x = g.position.astype(dtype)
+    table = dfg_table
+    if table is None and environment is not None:
+        table = environment.dfg_table
+    if table is None and multiple_scattering != "none" and lights is not None:
+        table = _default_dfg_table()
+    out = jnp.zeros((*batch, 3), dtype)
+
+    if lights is not None:
+        num = _light_rows(lights)
+        if light_visibility is None:
+            vis = jnp.ones((num, *batch), dtype)
+        else:
+            vis = jnp.asarray(light_visibility, dtype)
+            if vis.ndim == 0 or vis.shape[0] != num:
+                raise ValueError(
+                    f"light_visibility must have shape (num_lights={num}, ...) "
+                    f"broadcasting to {batch}, got shape {vis.shape}"
+                )
+            vis = jnp.broadcast_to(vis, (num, *batch))
+        tangent = None if g.tangent is None else g.tangent[..., :3].astype(dtype)
+        if m.anisotropy_strength is not None and tangent is None:
+            raise ValueError("anisotropic materials need gbuffer.tangent")
+
+        def add_light(acc: Array, row: tuple[gltf.Lights, Array]) -> tuple[Array, None]:
+            light, visibility = row
+            l, e = punctual_light_incidence(light, x)
+            radiance = brdf.shade_punctual(
+                m,
+                n,
+                v,
+                l,
+                e * visibility[..., None],
+                tangent=tangent,
+                multiple_scattering=multiple_scattering,
+                dfg_table=table,
+            )
+            return acc + radiance, None
+
+        out, _ = jax.lax.scan(add_light, out, (lights, vis))
+
+    if area_lights is not None:
+        if area_lights.corners.ndim != 3:
+            raise ValueError(
+                "area_lights must have one batch axis (num_lights, corners, 3), "
+                f"got corners of shape {area_lights.corners.shape}"
+            )
+        lut = ltc.shipped_table() if ltc_table is None else ltc_table
+        base = _base_layer(m)
+        diel_f0, diel_f90 = brdf._dielectric_f0_f90(base)
+        metallic = base.metallic[..., None]
+        f0 = diel_f0 * (1.0 - metallic) + metallic * base.base_color
+        f90 = jnp.broadcast_to(diel_f90 * (1.0 - metallic) + metallic, f0.shape)
+        diffuse = base.base_color * (1.0 - metallic)
+
+        def add_area(acc: Array, light: ltc.AreaLight) -> tuple[Array, None]:
+            radiance = ltc.shade_area_light(
+                lut,
+                light,
+                x,
+                n,
+                v,
+                base.perceptual_roughness,
+                f0,
+                f90=f90,
+                diffuse_color=diffuse,
+            )
+            return acc + radiance.astype(dtype), None
+
+        out, _ = jax.lax.scan(add_area, out, area_lights)
+
+    if environment is not None:
+        out = out + _shade_environment(
+            m, n, v, environment, g.occlusion, multiple_scattering
+        ).astype(dtype)
+    if g.emissive is not None:
+        out = out + g.emissive.astype(dtype)
+
+    if background is not None:
+        back = jnp.broadcast_to(jnp.asarray(background, dtype), out.shape)
+    elif environment is not None:
+        back = (
+            envmap.lookup_equirect(environment.radiance, -v) * environment.intensity
+        ).astype(dtype)
+    else:
+        back = jnp.zeros_like(out)
+    return jnp.where(g.mask[..., None], out, back)
+
+
+# ----------------------------------------------------------------------------------
+# Cameras
+
+
+def camera_rays(
+    view_projection: Float[ArrayLike, "*batch 4 4"],
+    *,
+    resolution: tuple[int, int],
+) -> Float[Array, "*batch height width 3"]:
+    r"""Unit world-space direction of the ray through each pixel centre.
+
+    The pixel centre's NDC point unprojected at the near and far planes,
+    :math:`d = \widehat{x_f - x_n}` with :math:`x = (VP)^{-1} (X, Y, \mp 1, 1)`
+    divided by ``w`` (the conventions of :mod:`jaxpbr.raster`); the same for
+    perspective and orthographic cameras. ``-d`` is the ``v`` of
+    :func:`shade_gbuffer`, and ``d`` the direction the background is seen in.
+
+    Args:
+        view_projection: ``projection @ view`` (world to clip space).
+        resolution: ``(height, width)``.
+
+    Returns:
+        Unit directions away from the camera.
+
+    Examples:
+        >>> from jaxpbr.raster import look_at, perspective
+        >>> vp = perspective(1.0, 1.0, 0.1, 10.0) @ look_at(
+        ...     jnp.zeros(3), jnp.array([0.0, 0.0, -1.0]), jnp.array([0.0, 1.0, 0.0]))
+        >>> camera_rays(vp, resolution=(1, 1)).round(6).tolist()
+        [[[0.0, 0.0, -1.0]]]
+    """
+    height, width = resolution
+    vp = jnp.asarray(view_projection)
+    inverse = jnp.linalg.inv(vp)
+    xs = (jnp.arange(width, dtype=vp.dtype) + 0.5) / width * 2.0 - 1.0
+    ys = 1.0 - (jnp.arange(height, dtype=vp.dtype) + 0.5) / height * 2.0
+    gx, gy = jnp.meshgrid(xs, ys)
+    ones = jnp.ones_like(gx)
+
+    def unproject(z: float) -> Array:
+        ndc = jnp.stack([gx, gy, z * ones, ones], axis=-1)  # (h, w, 4)
+        world = jnp.einsum("...ij,hwj->...hwi", inverse, ndc)
+        return world[..., :3] / world[..., 3:]
+
+    return safe_normalize(unproject(1.0) - unproject(-1.0))
+
+
+def scene_bounds(
+    scene: gltf.Scene,
+) -> tuple[Float[Array, "*batch 3"], Float[Array, "*batch"]]:
+    """Centre and radius of a sphere bounding the scene (its box's).
+
+    Args:
+        scene: A loaded scene.
+
+    Returns:
+        ``(centre, radius)``: the centre of the axis-aligned bounding box of the
+        vertices and the largest distance from it to a vertex.
+    """
+    lo = jnp.min(scene.positions, axis=0)
+    hi = jnp.max(scene.positions, axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = jnp.sqrt(jnp.max(squared_norm(scene.positions - centre[None, :])))
+    return centre, radius
+
+
+def orbit_cameras(
+    centre: Float[ArrayLike, "*batch 3"],
+    distance: float,
+    *,
+    num_views: int,
+    elevation: float = math.radians(20.0),
+    start_azimuth: float = 0.0,
+    fov_y: float = math.radians(45.0),
+    aspect: float = 1.0,
+    near: float | None = None,
+    far: float | None = None,
+) -> tuple[Float[Array, "num_views 4 4"], Float[Array, "num_views 4 4"]]:
+    r"""A turntable: ``num_views`` cameras on a circle around a point, +y up.
+
+    Camera ``k`` sits at azimuth :math:`\phi_k = \phi_0 + 2\pi k / N` and the
+    given elevation, ``distance`` from ``centre``, looking at it (azimuth from
+    +z towards +x, so view 0 of azimuth 0 looks along -z, glTF's default view).
+
+    Args:
+        centre: Point looked at, world space.
+        distance: Distance of the cameras from it (> 0).
+        num_views: Number of views.
+        elevation: Angle above the horizontal plane, radians.
+        start_azimuth: Azimuth of the first view, radians.
+        fov_y: Vertical field of view, radians.
+        aspect: Width over height.
+        near: Near plane (default ``distance / 100``).
+        far: Far plane (default ``distance * 100``).
+
+    Returns:
+        ``(views, projections)``, each ``(num_views, 4, 4)``.
+
+    Examples:
+        >>> views, projections = orbit_cameras(jnp.zeros(3), 2.0, num_views=4)
+        >>> views.shape, projections.shape
+        ((4, 4, 4), (4, 4, 4))
+    """
+    if num_views < 1:
+        raise ValueError(f"num_views must be >= 1, got {num_views}")
+    if not distance > 0:
+        raise ValueError(f"distance must be > 0, got {distance}")
+    c = jnp.asarray(centre, jnp.float32)
+    phi = start_azimuth + 2.0 * math.pi * jnp.arange(num_views) / num_views
+    offset = jnp.stack(
+        [
+            jnp.sin(phi) * math.cos(elevation),
+            jnp.full_like(phi, math.sin(elevation)),
+            jnp.cos(phi) * math.cos(elevation),
+        ],
+        axis=-1,
+    )
+    eyes = c[None, :] + distance * offset
+    up = jnp.array([0.0, 1.0, 0.0])
+    views = look_at(eyes, jnp.broadcast_to(c, eyes.shape), up)
+    near = distance / 100.0 if near is None else near
+    far = distance * 100.0 if far is None else far
+    proj = perspective(fov_y, aspect, near, far)
+    return views, jnp.broadcast_to(proj, views.shape)
+
+
+def scene_camera(
+    scene: gltf.Scene, *, aspect: float, index: int | None = None
+) -> tuple[Float[Array, "4 4"], Float[Array, "4 4"]]:
+    """The scene's own camera, or one framing its bounding sphere.
+
+    Args:
+        scene: A loaded scene.
+        aspect: Width over height of the image; a perspective camera from the
+            file is given this aspect (its vertical field of view kept).
+        index: Which of :attr:`jaxpbr.gltf.Scene.cameras`; ``None`` takes the
+            first if there is one, else frames the scene like view 0 of
+            :func:`orbit_cameras` with a 45 degree field of view.
+
+    Returns:
+        ``(view, projection)``.
+
+    Raises:
+        ValueError: If ``index`` is out of range.
+    """
+    count = int(scene.cameras.view.shape[0])
+    if index is not None and not 0 <= index < count:
+        raise ValueError(f"camera index {index} out of range: the scene has {count}")
+    if count and index is None:
+        index = 0
+    if index is not None:
+        view = scene.cameras.view[index]
+        proj = scene.cameras.projection[index]
+        if bool(scene.cameras.perspective[index]):
+            proj = proj.at[0, 0].set(proj[1, 1] / aspect)
+        return view, proj
+    centre, radius = scene_bounds(scene)
+    fov = math.radians(45.0)
+    distance = float(radius) / math.sin(fov / 2.0) * 1.05
+    views, projs = orbit_cameras(
+        centre,
+        distance,
+        num_views=1,
+        fov_y=fov,
+        aspect=aspect,
+        near=max(distance - 1.5 * float(radius), distance / 1000.0),
+        far=distance + 1.5 * float(radius),
+    )
+    return views[0], projs[0]
+
+
+# ----------------------------------------------------------------------------------
+# Frames
+
+
+@register
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    """A rendered frame (a pytree).
+
+    Attributes:
+        radiance: Linear HDR radiance, ``(*batch, height, width, 3)``, in the
+            dtype asked for (float16 halves the memory of large batches).
+        mask: Whether geometry covers the pixel (after the alpha test).
+    """
+
+    radiance: Float[Array, "*batch height width 3"]
+    mask: Bool[Array, "*batch height width"]
+
+
+def shadow_maps(
+    scene: gltf.Scene,
+    lights: gltf.Lights,
+    *,
+    resolution: int = 1024,
+) -> shadow.ShadowMap:
+    """Shadow maps of a scene's geometry for each directional and spot light.
+
+    A directional light's map frames the scene's bounding sphere
+    (:func:`jaxpbr.raster.shadow.directional_shadow_matrix`); a spot light's covers its
+    outer cone from 1 % of its distance to the scene's centre to the far side of
+    the bounding sphere (:func:`jaxpbr.raster.shadow.spot_shadow_matrix`). Point
+    lights get a map too (it is unused: they cast no shadow here).
+
+    Args:
+        scene: The occluders.
+        lights: Lights with one batch axis.
+        resolution: Texels along each side of each map.
+
+    Returns:
+        One map per light (batch axis ``num_lights``).
+    """
+    _light_rows(lights)
+    centre, radius = scene_bounds(scene)
+    directional = shadow.directional_shadow_matrix(lights.direction, centre, radius)
+    reach = jnp.sqrt(squared_norm(centre[None, :] - lights.position)) + radius
+    spot = shadow.spot_shadow_matrix(
+        lights.position,
+        lights.direction,
+        lights.outer_cone_angle,
+        near=0.01 * reach,
+        far=reach,
+    )
+    is_directional = (lights.kind == _DIRECTIONAL)[:, None, None]
+    matrix = jnp.where(is_directional, directional, spot)
+    return shadow.render_shadow_map(
+        matrix, scene.positions, scene.triangles, resolution=(resolution, resolution)
+    )
+
+
+def _light_visibility(
+    maps: shadow.ShadowMap,
+    lights: gltf.Lights,
+    g: GBuffer,
+) -> Array:
+    normal = g.geometric_normal if g.geometric_normal is not None else g.normal
+    assert normal is not None
+
+    def one(m: shadow.ShadowMap) -> Array:
+        return shadow.shadow_visibility(m, g.position, normal)
+
+    vis = jax.vmap(one)(maps)  # (num_lights, *batch)
+    casts = (lights.kind != _POINT).reshape((-1,) + (1,) * (vis.ndim - 1))
+    return jnp.where(casts, vis, 1.0)
+
+
+def render_scene(
+    scene: gltf.Scene,
+    view: Float[ArrayLike, "*batch 4 4"],
+    projection: Float[ArrayLike, "*batch 4 4"],
+    *,
+    resolution: tuple[int, int],
+    lights: gltf.Lights | None = None,
+    shadows: shadow.ShadowMap | None = None,
+    area_lights: ltc.AreaLight | None = None,
+    environment: Environment | None = None,
+    background: Float[ArrayLike, "*#background 3"] | None = None,
+    multiple_scattering: str = "kulla_conty2017",
+    hdr_dtype: Any = None,
+) -> Frame:
+    r"""Renders a glTF scene: rasterise, build the G-buffer, shade.
+
+    :func:`~jaxpbr.raster.gbuffer.rasterize_scene`,
+    :func:`~jaxpbr.raster.gbuffer.build_scene_gbuffer` and
+    :func:`shade_gbuffer` with the lights' shadow visibility read from
+    ``shadows`` (:func:`shadow_maps`, computed once for all views). ``view`` and
+    ``projection`` may carry a batch of views (rasterised in one call); for
+    batches of materials, lights or environments use :func:`render_batch`.
+    Discarded (alpha-tested) pixels show the background.
+
+    Args:
+        scene: The scene (:func:`jaxpbr.gltf.load_gltf`).
+        view: World-to-eye matrices.
+        projection: Eye-to-clip matrices.
+        resolution: ``(height, width)``.
+        lights: Punctual lights (e.g. ``scene.lights``), one batch axis.
+        shadows: Their shadow maps from :func:`shadow_maps`; ``None`` =
+            unshadowed.
+        area_lights: Polygonal lights, one batch axis.
+        environment: Image-based lighting (:func:`prepare_environment`).
+        background: RGB radiance behind the geometry (default: the
+            environment, or black).
+        multiple_scattering: Name in :data:`jaxpbr.brdf.MULTIPLE_SCATTERING_MODES`.
+        hdr_dtype: Dtype of :attr:`Frame.radiance` (e.g. ``jnp.float16``:
+            values beyond its range are clamped to its largest finite value);
+            ``None`` keeps the computation's.
+
+    Returns:
+        The frame.
+
+    Gradient contract:
+        That of :func:`shade_gbuffer` composed with the G-buffer's: interior
+        gradients w.r.t. vertex positions and camera flow through the
+        barycentrics; coverage and shadow tests are discrete.
+    """
+    vp = jnp.asarray(projection) @ jnp.asarray(view)
+    clip = transform_points(vp, scene.positions)
+    vis = rasterize_scene(clip, scene, resolution=resolution)
+    g = build_scene_gbuffer(vis, scene, clip)
+    v = -camera_rays(vp, resolution=resolution)
+    visibility = None
+    if lights is not None and shadows is not None:
+        visibility = _light_visibility(shadows, lights, g)
+    mask = g.alpha_mask if g.alpha_mask is not None else g.mask
+    g = dataclasses.replace(g, mask=mask)
+    radiance = shade_gbuffer(
+        g,
+        v,
+        lights=lights,
+        light_visibility=visibility,
+        area_lights=area_lights,
+        environment=environment,
+        background=background,
+        multiple_scattering=multiple_scattering,
+    )
+    if hdr_dtype is not None:
+        top = float(jnp.finfo(hdr_dtype).max)
+        radiance = jnp.clip(radiance, -top, top).astype(hdr_dtype)
+    return Frame(radiance=radiance, mask=mask)
+
+
+def _pad_to(x: Array, size: int) -> Array:
+    pad = size - x.shape[0]
+    if pad == 0:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
+
+
+def render_batch(
+    render: Callable[..., Any],
+    batched: Sequence[Any],
+    *,
+    shared: Sequence[Any] = (),
+    devices: Sequence[jax.Device] | None = None,
+) -> Any:
+    """Maps a render function over a batch axis, sharded over devices.
+
+    ``render(*batched_items, *shared)`` is vmapped over axis 0 of every leaf of
+    ``batched`` (e.g. camera matrices, a batch of
+    :class:`jaxpbr.gltf.SceneMaterials`, lights, environments) and jitted. With
+    several ``devices`` the batch axis is sharded over a one-axis
+    :class:`jax.sharding.Mesh` named ``"batch"`` (padded to a multiple of the
+    device count by repeating the last item, then cut back), so each device
+    renders its slice, and the shared arguments are replicated; XLA's SPMD
+    partitioner does the rest. The same code runs on several GPUs, or on
+    several hosts after :func:`jax.distributed.initialize` with
+    ``devices=jax.devices()`` (every process then calls this function with the
+    same arguments; see ``docs/rendering.md``).
+
+    Args:
+        render: A pure function, e.g. a closure over :func:`render_scene`'s
+            options, returning a pytree of arrays.
+        batched: Arguments with a leading batch axis (pytrees).
+        shared: Arguments the same for every item (pytrees of arrays).
+        devices: Devices to shard over; ``None`` = the default device only.
+
+    Returns:
+        ``render``'s output with a leading batch axis, gathered on the default
+        device's host view (a sharded :class:`jax.Array`).
+
+    Raises:
+        ValueError: If ``batched`` is empty or its leaves disagree on the batch
+            size.
+
+    Examples:
+        >>> out = render_batch(lambda x, y: x * y, [jnp.arange(3.0)],
+        ...                    shared=[jnp.asarray(2.0)])
+        >>> out.tolist()
+        [0.0, 2.0, 4.0]
+    """
+    leaves = jax.tree_util.tree_leaves(list(batched))
+    if not leaves:
+        raise ValueError("batched must hold at least one array")
+    sizes = {int(jnp.shape(x)[0]) for x in leaves}
+    if len(sizes) != 1:
+        raise ValueError(
+            "batched arguments must share their leading axis, got sizes "
+            f"{sorted(sizes)}"
+        )
+    size = sizes.pop()
+    num_batched = len(batched)
+
+    def mapped(*args: Any) -> Any:
+        items, rest = args[:num_batched], args[num_batched:]
+        return jax.vmap(lambda *xs: render(*xs, *rest))(*items)
+
+    if devices is None or len(devices) <= 1:
+        return jax.jit(mapped)(*batched, *shared)
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    split = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    whole = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    padded_size = -(-size // len(devices)) * len(devices)
+    items = jax.tree_util.tree_map(
+        lambda x: jax.device_put(_pad_to(jnp.asarray(x), padded_size), split),
+        list(batched),
+    )
+    rest = jax.tree_util.tree_map(lambda x: jax.device_put(x, whole), list(shared))
+    out = jax.jit(mapped, out_shardings=split)(*items, *rest)
+    return jax.tree_util.tree_map(lambda x: x[:size], out)
