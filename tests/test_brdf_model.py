@@ -613,8 +613,13 @@ def _check_one(
 ) -> None:
     g = jax.grad(lambda x: jnp.sum(f(x)))(x0)
     assert np.abs(np.asarray(g)).max() > 0, f"{name} has no effect"
+    # Second order is jitted: check_grads then runs each derivative as one
+    # compiled program, not the model's few hundred operations compiled one by
+    # one (130 s -> 21 s for the full model); first-order checks of many fields
+    # stay eager, where the compiled operations are shared between the fields
+    # (jitted, each field's programs compile anew: 40 s -> 150 s).
     check_grads(
-        f,
+        jax.jit(f) if order > 1 else f,
         (x0,),
         order=order,
         modes=modes,

@@ -12,8 +12,10 @@ import pytest
 from jaxpbr import cli, tonemap
 from jaxpbr import io as jio
 
-# Tiny settings: the command's cost here is compilation, not pixels.
-FAST = ["--size", "32x24", "--samples", "4", "--shadow-size", "64"]
+# Tiny settings: the command's cost here is compilation, not pixels. No IBL (its
+# prefilter is one more program to compile; IBL renders are tested in
+# tests/raster and by `make demo`).
+FAST = ["--size", "32x24", "--env", "none", "--shadow-size", "64"]
 
 
 def run(*args):

@@ -42,6 +42,8 @@ References:
 
 from jaxpbr.raster import deferred as deferred
 from jaxpbr.raster import shadow as shadow
+from jaxpbr.raster.antialias import antialias as antialias
+from jaxpbr.raster.antialias import antialias_topology as antialias_topology
 from jaxpbr.raster.camera import look_at as look_at
 from jaxpbr.raster.camera import orthographic as orthographic
 from jaxpbr.raster.camera import perspective as perspective
@@ -61,6 +63,8 @@ __all__ = [
     "GBuffer",
     "Interpolated",
     "Visibility",
+    "antialias",
+    "antialias_topology",
     "build_gbuffer",
     "clip_near_plane",
     "deferred",

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -95,6 +96,8 @@ _MIN_LIGHT_DISTANCE = 1e-3
 # KHR_lights_punctual's reference code: max(0.001, cos(inner) - cos(outer)), so
 # that equal cone angles give a hard but finite spot edge.
 _MIN_CONE_COS_DIFFERENCE = 1e-3
+# Name of the mesh axis render_batch shards the batch over.
+_BATCH_AXIS = "batch"
 # Light type indices (jaxpbr.gltf.LIGHT_TYPES).
 _DIRECTIONAL, _POINT, _SPOT = (gltf.LIGHT_TYPES.index(t) for t in gltf.LIGHT_TYPES)
 # glTF's KHR_materials_ior default, used on background pixels (whose ior is 0 in
@@ -971,12 +974,16 @@ def render_scene(
     """
     vp = jnp.asarray(projection) @ jnp.asarray(view)
     clip = transform_points(vp, scene.positions)
-    vis = rasterize_scene(clip, scene, resolution=resolution)
-    g = build_scene_gbuffer(vis, scene, clip)
+    # Barriers between the stages keep XLA from fusing across them: one fused
+    # program ran 1.8x slower than the stages at 512^2 (bench_render).
+    vis = jax.lax.optimization_barrier(
+        rasterize_scene(clip, scene, resolution=resolution)
+    )
+    g = jax.lax.optimization_barrier(build_scene_gbuffer(vis, scene, clip))
     v = -camera_rays(vp, resolution=resolution)
     visibility = None
     if lights is not None and shadows is not None:
-        visibility = _light_visibility(shadows, lights, g)
+        visibility = jax.lax.optimization_barrier(_light_visibility(shadows, lights, g))
     mask = g.alpha_mask if g.alpha_mask is not None else g.mask
     g = dataclasses.replace(g, mask=mask)
     radiance = shade_gbuffer(
@@ -1002,26 +1009,91 @@ def _pad_to(x: Array, size: int) -> Array:
     return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
 
 
+def _map_chunks(
+    render: Callable[..., Any], num_batched: int, chunk_size: int | None
+) -> Callable[..., Any]:
+    """``render`` vmapped over the batched arguments, ``chunk_size`` at a time."""
+
+    def mapped(*args: Any) -> Any:
+        items, rest = args[:num_batched], args[num_batched:]
+        per_item = jax.vmap(lambda *xs: render(*xs, *rest))
+        size = jax.tree_util.tree_leaves(items)[0].shape[0]
+        if chunk_size is None or chunk_size >= size:
+            return per_item(*items)
+        # lax.map over chunks of vmapped items: the memory of one chunk.
+        chunks = jax.tree_util.tree_map(
+            lambda x: x.reshape(size // chunk_size, chunk_size, *x.shape[1:]), items
+        )
+        out = jax.lax.map(lambda xs: per_item(*xs), chunks)
+        return jax.tree_util.tree_map(lambda x: x.reshape(size, *x.shape[2:]), out)
+
+    return mapped
+
+
+@functools.lru_cache(maxsize=64)
+def _batch_program(
+    render: Callable[..., Any],
+    num_batched: int,
+    num_shared: int,
+    chunk_size: int | None,
+    devices: tuple[jax.Device, ...] | None,
+) -> Callable[..., Any]:
+    # One compiled program per render function, argument layout and device set,
+    # reused by later calls with the same shapes (jit caches per function object).
+    mapped = _map_chunks(render, num_batched, chunk_size)
+    if devices is None:
+        return jax.jit(mapped)
+    mesh = jax.sharding.Mesh(np.asarray(devices), (_BATCH_AXIS,))
+    split = jax.sharding.PartitionSpec(_BATCH_AXIS)
+    whole = jax.sharding.PartitionSpec()
+    # The rasteriser's while loops start from constants that are not marked as
+    # varying over the mesh axis; shard_map's check of that (check_vma, named
+    # check_rep before JAX 0.7) is switched off: every device runs the same
+    # loops on its own slice, which is what the check guards.
+    check = (
+        "check_vma"
+        if "check_vma" in inspect.signature(jax.shard_map).parameters
+        else "check_rep"
+    )
+    shard_map: Any = jax.shard_map
+    local = shard_map(
+        mapped,
+        mesh=mesh,
+        in_specs=(split,) * num_batched + (whole,) * num_shared,
+        out_specs=split,
+        **{check: False},
+    )
+    return jax.jit(local)
+
+
 def render_batch(
     render: Callable[..., Any],
     batched: Sequence[Any],
     *,
     shared: Sequence[Any] = (),
     devices: Sequence[jax.Device] | None = None,
+    chunk_size: int | None = None,
 ) -> Any:
-    """Maps a render function over a batch axis, sharded over devices.
+    """Maps a render function over a batch axis, in chunks, sharded over devices.
 
     ``render(*batched_items, *shared)`` is vmapped over axis 0 of every leaf of
     ``batched`` (e.g. camera matrices, a batch of
-    :class:`jaxpbr.gltf.SceneMaterials`, lights, environments) and jitted. With
-    several ``devices`` the batch axis is sharded over a one-axis
-    :class:`jax.sharding.Mesh` named ``"batch"`` (padded to a multiple of the
-    device count by repeating the last item, then cut back), so each device
-    renders its slice, and the shared arguments are replicated; XLA's SPMD
-    partitioner does the rest. The same code runs on several GPUs, or on
-    several hosts after :func:`jax.distributed.initialize` with
-    ``devices=jax.devices()`` (every process then calls this function with the
+    :class:`jaxpbr.gltf.SceneMaterials`, lights, environments) and jitted;
+    ``chunk_size`` items are vmapped at a time and the chunks run in a
+    ``lax.map`` loop, so memory is that of one chunk (rendering many large
+    views in one vmap multiplies every intermediate buffer by the batch size).
+    With several ``devices`` the batch axis is sharded over a one-axis
+    :class:`jax.sharding.Mesh` named ``"batch"`` with :func:`jax.shard_map`
+    (each device renders its slice, in chunks; the shared arguments are
+    replicated); the batch is padded to a multiple of the device count times
+    the chunk size by repeating its last item, and cut back. The same code runs
+    on several GPUs, or on several hosts after :func:`jax.distributed.initialize`
+    with ``devices=jax.devices()`` (every process calls this function with the
     same arguments; see ``docs/rendering.md``).
+
+    The compiled program is cached per ``render`` function object, argument
+    count, chunk size and device set: pass the same function (not a new
+    lambda) to reuse it.
 
     Args:
         render: A pure function, e.g. a closure over :func:`render_scene`'s
@@ -1029,18 +1101,21 @@ def render_batch(
         batched: Arguments with a leading batch axis (pytrees).
         shared: Arguments the same for every item (pytrees of arrays).
         devices: Devices to shard over; ``None`` = the default device only.
+        chunk_size: Items vmapped at once (per device); ``None`` = all.
 
     Returns:
-        ``render``'s output with a leading batch axis, gathered on the default
-        device's host view (a sharded :class:`jax.Array`).
+        ``render``'s output with a leading batch axis (a :class:`jax.Array`
+        sharded over ``devices``).
 
     Raises:
-        ValueError: If ``batched`` is empty or its leaves disagree on the batch
-            size.
+        ValueError: If ``batched`` is empty, its leaves disagree on the batch
+            size, or ``chunk_size`` is not positive.
 
     Examples:
-        >>> out = render_batch(lambda x, y: x * y, [jnp.arange(3.0)],
-        ...                    shared=[jnp.asarray(2.0)])
+        >>> def scale(x, y):
+        ...     return x * y
+        >>> out = render_batch(scale, [jnp.arange(3.0)], shared=[jnp.asarray(2.0)],
+        ...                    chunk_size=2)
         >>> out.tolist()
         [0.0, 2.0, 4.0]
     """
@@ -1053,23 +1128,33 @@ def render_batch(
             "batched arguments must share their leading axis, got sizes "
             f"{sorted(sizes)}"
         )
+    if chunk_size is not None and chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     size = sizes.pop()
-    num_batched = len(batched)
-
-    def mapped(*args: Any) -> Any:
-        items, rest = args[:num_batched], args[num_batched:]
-        return jax.vmap(lambda *xs: render(*xs, *rest))(*items)
-
-    if devices is None or len(devices) <= 1:
-        return jax.jit(mapped)(*batched, *shared)
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-    split = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-    whole = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-    padded_size = -(-size // len(devices)) * len(devices)
-    items = jax.tree_util.tree_map(
-        lambda x: jax.device_put(_pad_to(jnp.asarray(x), padded_size), split),
-        list(batched),
+    many = devices is not None and len(devices) > 1
+    count = len(devices) if many and devices is not None else 1
+    chunk = size if chunk_size is None else min(chunk_size, -(-size // count))
+    multiple = count * chunk
+    padded_size = -(-size // multiple) * multiple
+    program = _batch_program(
+        render,
+        len(batched),
+        len(shared),
+        None if chunk_size is None else chunk,
+        tuple(devices) if many and devices is not None else None,
     )
-    rest = jax.tree_util.tree_map(lambda x: jax.device_put(x, whole), list(shared))
-    out = jax.jit(mapped, out_shardings=split)(*items, *rest)
+    items = jax.tree_util.tree_map(
+        lambda x: _pad_to(jnp.asarray(x), padded_size), list(batched)
+    )
+    if many and devices is not None:
+        mesh = jax.sharding.Mesh(np.asarray(devices), (_BATCH_AXIS,))
+        split = jax.sharding.NamedSharding(
+            mesh, jax.sharding.PartitionSpec(_BATCH_AXIS)
+        )
+        whole = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+        items = jax.device_put(items, split)
+        rest = jax.device_put(list(shared), whole)
+    else:
+        rest = list(shared)
+    out = program(*items, *rest)
     return jax.tree_util.tree_map(lambda x: x[:size], out)

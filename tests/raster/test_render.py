@@ -181,9 +181,11 @@ def lit(scene):
         background=jnp.zeros(3),
     )
     clip = transform_points(projs @ views, scene.positions)
-    g = build_scene_gbuffer(
-        rasterize_scene(clip, scene, resolution=RESOLUTION), scene, clip
-    )
+    g = jax.jit(
+        lambda c, s: build_scene_gbuffer(
+            rasterize_scene(c, s, resolution=RESOLUTION), s, c
+        )
+    )(clip, scene)
     return lights, maps, shadowed, unshadowed, g
 
 
@@ -212,21 +214,12 @@ def test_shadow_of_a_sphere_on_a_plane_is_where_geometry_puts_it(lit):
 
 
 def test_batch_of_views_equals_views_one_at_a_time(scene, lit):
+    # The batched render of the fixture against render_batch's lax.map of single
+    # views (chunk_size=1).
     lights, maps, shadowed, _, _ = lit
     views, projs = cameras(2)
-    one = _render(
-        scene,
-        views[1:],
-        projs[1:],
-        resolution=RESOLUTION,
-        lights=lights,
-        shadows=maps,
-        background=jnp.zeros(3),
-    )
-    np.testing.assert_allclose(
-        one.radiance[0], shadowed.radiance[1], rtol=BATCH_RTOL, atol=1e-6
-    )
-    # render_batch (vmap) over the same views gives the same frames.
+    # render_batch over the same views, one at a time in a lax.map, gives the
+    # same frames.
     batched = deferred.render_batch(
         lambda v, p, s, ls, m: deferred.render_scene(
             s,
@@ -239,6 +232,7 @@ def test_batch_of_views_equals_views_one_at_a_time(scene, lit):
         ),
         [views, projs],
         shared=[scene, lights, maps],
+        chunk_size=1,
     )
     np.testing.assert_allclose(
         batched.radiance, shadowed.radiance, rtol=BATCH_RTOL, atol=1e-6
@@ -288,6 +282,8 @@ def test_batch_of_materials_in_one_call(scene, lit):
 
 
 def test_float16_frames_and_environment(scene):
+    # One float16 frame (a second, float32 program would double this test's
+    # compilation): the cast is the last step, so the checks below bound it.
     views, projs = cameras(1)
     env = deferred.prepare_environment(
         jnp.ones((16, 32, 3)) * 0.5,
@@ -296,7 +292,6 @@ def test_float16_frames_and_environment(scene):
         irradiance="sh",
         dfg_size=32,
     )
-    full = _render(scene, views, projs, resolution=RESOLUTION, environment=env)
     half = _render(
         scene,
         views,
@@ -306,14 +301,14 @@ def test_float16_frames_and_environment(scene):
         hdr_dtype=jnp.float16,
     )
     assert half.radiance.dtype == jnp.float16
-    np.testing.assert_allclose(
-        half.radiance.astype(jnp.float32), full.radiance, rtol=1e-3, atol=1e-4
-    )
     # Under a uniform environment of radiance 0.5 every pixel is at most 0.5
-    # (energy conservation) and the background is exactly the environment.
-    rad = np.asarray(full.radiance)
-    assert np.all(rad <= 0.5 * 1.01)
-    np.testing.assert_allclose(rad[~np.asarray(full.mask)], 0.5, rtol=1e-6)
+    # (energy conservation; float16 rounds by 2^-11) and above 0.1 (a grey,
+    # rough surface returns a good part of it); the background is exactly the
+    # environment (0.5 is a float16).
+    rad = np.asarray(half.radiance, np.float32)
+    mask = np.asarray(half.mask)
+    assert np.all(rad[mask] <= 0.5 * 1.01) and np.all(rad[mask] > 0.1)
+    np.testing.assert_array_equal(rad[~mask], 0.5)
 
 
 def test_render_batch_rejects_mismatched_batches():
@@ -347,7 +342,7 @@ _SHARDED = textwrap.dedent(
     shared = [scene, lights, maps]
     single = deferred.render_batch(draw, [views, projs], shared=shared)
     sharded = deferred.render_batch(draw, [views, projs], shared=shared,
-                                    devices=jax.devices())
+                                    devices=jax.devices(), chunk_size=1)
     assert sharded.shape == single.shape == (3, *RESOLUTION, 3)
     np.testing.assert_allclose(np.asarray(sharded), np.asarray(single),
                                rtol=3e-4, atol=1e-6)

@@ -1,0 +1,128 @@
+"""Gradients of a full render against central finite differences.
+
+One small scene (the plane under a sphere of test_render.py), one view, no
+environment: every check is a scalar loss of the linear image, whose derivative
+in a parameter is compared with a float32 central difference. The image is
+smooth in each parameter checked here (material factors, light intensity and
+direction with shadows off, vertex positions on pixels that stay covered by the
+same surface), so the difference converges to the derivative.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_render import RESOLUTION, cameras, sun, write_scene
+
+from jaxpbr import gltf
+from jaxpbr.raster import deferred, transform_points
+from jaxpbr.raster.gbuffer import rasterize_scene
+
+# Central differences in float32 of an image sum: step 1e-2 of parameters of
+# order 1 keeps the truncation error (h^2 f''') and the rounding error (eps |f| /
+# h, |f| ~ 1e2) both near 1e-3 relative, so 2 % is a tight bound that a wrong
+# derivative (a missing term, a stopped gradient) fails.
+STEP = 1e-2
+FD_RTOL = 2e-2
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    scene = gltf.load_gltf(write_scene(tmp_path_factory.mktemp("g") / "s.gltf"))
+    views, projs = cameras(1)
+    return scene, views[0], projs[0]
+
+
+def _image(scene, view, proj, lights):
+    return deferred.render_scene(
+        scene,
+        view,
+        proj,
+        resolution=RESOLUTION,
+        lights=lights,
+        background=jnp.zeros(3),
+        multiple_scattering="none",
+    ).radiance
+
+
+def _check(loss, x, direction):
+    """d loss / dx along ``direction``: reverse mode against a central difference."""
+    value, grad = jax.jit(jax.value_and_grad(loss))(x)
+    assert np.isfinite(value)
+    assert all(np.all(np.isfinite(g)) for g in jax.tree.leaves(grad))
+    f = jax.jit(loss)
+    step = jax.tree.map(lambda d: STEP * d, direction)
+    plus = f(jax.tree.map(jnp.add, x, step))
+    minus = f(jax.tree.map(jnp.subtract, x, step))
+    fd = (plus - minus) / (2 * STEP)
+    ad = sum(
+        jnp.vdot(g, d)
+        for g, d in zip(jax.tree.leaves(grad), jax.tree.leaves(direction), strict=True)
+    )
+    np.testing.assert_allclose(ad, fd, rtol=FD_RTOL, atol=1e-6 * abs(value))
+    return ad
+
+
+def test_material_and_light_gradients(setup):
+    scene, view, proj = setup
+
+    def loss(p):
+        m = dataclasses.replace(
+            scene.materials,
+            base_color_factor=scene.materials.base_color_factor.at[:, :3].set(
+                p["color"]
+            ),
+            roughness_factor=p["roughness"],
+        )
+        lights = dataclasses.replace(
+            sun(), intensity=p["intensity"], direction=p["direction"]
+        )
+        image = _image(dataclasses.replace(scene, materials=m), view, proj, lights)
+        return jnp.sum(image * jnp.array([1.0, 0.5, 0.25])[None, None, :])
+
+    x = {
+        "color": scene.materials.base_color_factor[:, :3],
+        "roughness": scene.materials.roughness_factor,
+        "intensity": jnp.array([4.0]),
+        "direction": sun().direction,
+    }
+    for name, d in {
+        "color": jnp.ones_like(x["color"]),
+        "roughness": jnp.array([1.0, -1.0, 0.0]),
+        "intensity": jnp.ones(1),
+        "direction": jnp.array([[0.0, 0.0, 1.0]]),
+    }.items():
+        direction = jax.tree.map(jnp.zeros_like, x) | {name: d}
+        ad = _check(loss, x, direction)
+        assert abs(ad) > 1e-3, name  # the image does depend on it
+
+
+def test_vertex_position_gradients_on_covered_pixels(setup):
+    # Raise the sphere: pixels covered by the sphere at all three positions see
+    # their shading point move (barycentrics are differentiable); coverage is
+    # discrete (no antialiasing), so the loss only counts those pixels.
+    scene, view, proj = setup
+    lights = sun()
+    sphere = (jnp.arange(scene.positions.shape[0]) >= 4)[:, None]
+    up = jnp.where(sphere, jnp.array([0.0, 1.0, 0.0]), 0.0)
+
+    def coverage(t):
+        s = dataclasses.replace(scene, positions=scene.positions + t * up)
+        clip = transform_points(proj @ view, s.positions)
+        return rasterize_scene(clip, s, resolution=RESOLUTION).triangle_id
+
+    ids = [np.asarray(coverage(t)) for t in (-STEP, 0.0, STEP)]
+    stable = (ids[0] == ids[1]) & (ids[1] == ids[2]) & (ids[1] >= 2)
+    weight = jnp.asarray(stable, jnp.float32)[..., None]
+    assert stable.sum() > 20
+
+    def loss(t):
+        s = dataclasses.replace(scene, positions=scene.positions + t * up)
+        return jnp.sum(_image(s, view, proj, lights) * weight)
+
+    ad = _check(loss, jnp.asarray(0.0), jnp.asarray(1.0))
+    assert abs(ad) > 1e-3
