@@ -538,8 +538,8 @@ def antialias(
         ...                   [0.1, 3.0, 0.0, 1.0]])
         >>> tris = jnp.array([[0, 1, 2]], jnp.int32)
         >>> vis = rasterize(clip, tris, resolution=(1, 4))
-        >>> print(vis.triangle_id)
-        [[ 0  0 -1 -1]]
+        >>> vis.triangle_id.tolist()
+        [[0, 0, -1, -1]]
         >>> white = (vis.triangle_id >= 0)[..., None].astype(jnp.float32)
         >>> out = antialias(white, vis, clip, tris)
         >>> [round(v, 4) for v in out[0, :, 0].tolist()]

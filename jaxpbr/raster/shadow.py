@@ -293,10 +293,10 @@ def directional_shadow_matrix(
         ...                               jnp.zeros(3), 2.0)
         >>> # Straight down: world x to the right, -z up the map; the top of the
         >>> # sphere (y = 2) is on the near plane (z_ndc = -1), the bottom far.
-        >>> print(m @ jnp.array([1.0, 2.0, 0.0, 1.0]))
-        [ 0.5  0.  -1.   1. ]
-        >>> print(m @ jnp.array([0.0, -2.0, -1.0, 1.0]))
-        [0.  0.5 1.  1. ]
+        >>> (m @ jnp.array([1.0, 2.0, 0.0, 1.0]) + 0.0).round(6).tolist()
+        [0.5, 0.0, -1.0, 1.0]
+        >>> (m @ jnp.array([0.0, -2.0, -1.0, 1.0]) + 0.0).round(6).tolist()
+        [0.0, 0.5, 1.0, 1.0]
     """
     direction = jnp.asarray(direction)
     center = jnp.asarray(center)
@@ -377,8 +377,8 @@ def spot_shadow_matrix(
         >>> # A 90-degree cone: the ground point (4, 0, 0) is on the right edge
         >>> # of the map and on its far plane.
         >>> clip = m @ jnp.array([4.0, 0.0, 0.0, 1.0])
-        >>> print(clip[:3] / clip[3])
-        [1. 0. 1.]
+        >>> (clip[:3] / clip[3] + 0.0).round(6).tolist()
+        [1.0, 0.0, 1.0]
     """
     position = jnp.asarray(position)
     direction = jnp.asarray(direction)
@@ -469,11 +469,11 @@ def render_shadow_map(
         ...                   [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])
         >>> tris = jnp.array([[0, 1, 2], [0, 2, 3]], jnp.int32)
         >>> smap = render_shadow_map(m, quad, tris, resolution=(4, 4))
-        >>> print(smap.depth)  # (1 + 2) / 4 = 0.25 under the square, 1 around
-        [[1.   1.   1.   1.  ]
-         [1.   0.25 0.25 1.  ]
-         [1.   0.25 0.25 1.  ]
-         [1.   1.   1.   1.  ]]
+        >>> depth = smap.depth.round(6).tolist()  # (1 + 2) / 4 = 0.25 under it
+        >>> depth[0], depth[3]  # around the square
+        ([1.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0])
+        >>> depth[1], depth[2]
+        ([1.0, 0.25, 0.25, 1.0], [1.0, 0.25, 0.25, 1.0])
     """
     matrix = jnp.asarray(light_matrix)
     _check_light_matrix(matrix)
@@ -604,8 +604,9 @@ def shadow_visibility(
         >>> # Ground points under the square, at its edge and beyond it.
         >>> p = jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.5, 0.0, 0.0]])
         >>> up = jnp.array([0.0, 1.0, 0.0])
-        >>> print(shadow_visibility(smap, p, jnp.broadcast_to(up, p.shape)))
-        [0.  0.5 1. ]
+        >>> vis = shadow_visibility(smap, p, jnp.broadcast_to(up, p.shape))
+        >>> (vis + 0.0).round(6).tolist()
+        [0.0, 0.5, 1.0]
     """
     if not isinstance(shadow_map, ShadowMap):
         raise ValueError(
