@@ -145,18 +145,7 @@ def _cameras(
         or args.camera == "orbit"
         or (args.camera == "auto" and not count)
     ):
-        centre, radius = deferred.scene_bounds(scene)
-        fov = math.radians(45.0)
-        distance = float(radius) / math.sin(fov / 2.0) * 1.05
-        return deferred.orbit_cameras(
-            centre,
-            distance,
-            num_views=args.views,
-            fov_y=fov,
-            aspect=aspect,
-            near=max(distance - 1.5 * float(radius), distance / 1000.0),
-            far=distance + 1.5 * float(radius),
-        )
+        return deferred.orbit_scene(scene, num_views=args.views, aspect=aspect)
     index = None if args.camera == "auto" else args.camera
     if index is not None:
         try:

@@ -73,6 +73,7 @@ __all__ = [
     "camera_rays",
     "gbuffer_material",
     "orbit_cameras",
+    "orbit_scene",
     "prepare_environment",
     "punctual_light_incidence",
     "render_batch",
@@ -96,6 +97,12 @@ _MIN_LIGHT_DISTANCE = 1e-3
 # KHR_lights_punctual's reference code: max(0.001, cos(inner) - cos(outer)), so
 # that equal cone angles give a hard but finite spot edge.
 _MIN_CONE_COS_DIFFERENCE = 1e-3
+# orbit_scene's camera: a 45 degree field of view (a normal lens), the bounding
+# sphere filling the frame's height with a 5 % margin, and clip planes 1.5 radii
+# from the centre (the sphere's far side, with room for rounding).
+_ORBIT_FOV = math.radians(45.0)
+_ORBIT_MARGIN = 1.05
+_ORBIT_DEPTH = 1.5
 # Name of the mesh axis render_batch shards the batch over.
 _BATCH_AXIS = "batch"
 # Light type indices (jaxpbr.gltf.LIGHT_TYPES).
@@ -813,8 +820,7 @@ def scene_camera(
         aspect: Width over height of the image; a perspective camera from the
             file is given this aspect (its vertical field of view kept).
         index: Which of :attr:`jaxpbr.gltf.Scene.cameras`; ``None`` takes the
-            first if there is one, else frames the scene like view 0 of
-            :func:`orbit_cameras` with a 45 degree field of view.
+            first if there is one, else view 0 of :func:`orbit_scene`.
 
     Returns:
         ``(view, projection)``.
@@ -833,19 +839,40 @@ def scene_camera(
         if bool(scene.cameras.perspective[index]):
             proj = proj.at[0, 0].set(proj[1, 1] / aspect)
         return view, proj
+    views, projs = orbit_scene(scene, num_views=1, aspect=aspect)
+    return views[0], projs[0]
+
+
+def orbit_scene(
+    scene: gltf.Scene, *, num_views: int, aspect: float
+) -> tuple[Float[Array, "num_views 4 4"], Float[Array, "num_views 4 4"]]:
+    r"""A turntable around a scene that keeps its bounding sphere in view.
+
+    :func:`orbit_cameras` around the centre of :func:`scene_bounds` with a 45
+    degree vertical field of view, at the distance :math:`1.05\,r / \sin(22.5^\circ)`
+    at which the bounding sphere of radius ``r`` fits the frame's height, and
+    near and far planes 1.5 ``r`` either side of the centre.
+
+    Args:
+        scene: A loaded scene.
+        num_views: Number of views (>= 1).
+        aspect: Width over height.
+
+    Returns:
+        ``(views, projections)``, each ``(num_views, 4, 4)``.
+    """
     centre, radius = scene_bounds(scene)
-    fov = math.radians(45.0)
-    distance = float(radius) / math.sin(fov / 2.0) * 1.05
-    views, projs = orbit_cameras(
+    r = float(radius)
+    distance = r / math.sin(_ORBIT_FOV / 2.0) * _ORBIT_MARGIN
+    return orbit_cameras(
         centre,
         distance,
-        num_views=1,
-        fov_y=fov,
+        num_views=num_views,
+        fov_y=_ORBIT_FOV,
         aspect=aspect,
-        near=max(distance - 1.5 * float(radius), distance / 1000.0),
-        far=distance + 1.5 * float(radius),
+        near=max(distance - _ORBIT_DEPTH * r, distance / 1000.0),
+        far=distance + _ORBIT_DEPTH * r,
     )
-    return views[0], projs[0]
 
 
 # ----------------------------------------------------------------------------------

@@ -366,3 +366,15 @@ def test_sharded_batch_equals_single_device(tmp_path):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "devices 4" in result.stdout
+
+
+def test_orbit_scene_keeps_the_scene_in_view(scene):
+    # Every vertex of the scene lies inside every turntable view's frustum.
+    views, projs = deferred.orbit_scene(scene, num_views=5, aspect=4 / 3)
+    clip = np.asarray(transform_points(projs @ views, scene.positions))
+    ndc = clip[..., :3] / clip[..., 3:]
+    assert np.all(clip[..., 3] > 0) and np.all(np.abs(ndc) <= 1.0)
+    # A scene without cameras gets view 0 of the turntable from scene_camera.
+    view, proj = deferred.scene_camera(scene, aspect=4 / 3)
+    np.testing.assert_allclose(view, views[0], atol=1e-6)
+    np.testing.assert_allclose(proj, projs[0], atol=1e-6)
