@@ -21,6 +21,7 @@ nav:
   - Results: results.md
   - Split-sum error: ibl_error.md
   - Rendering: rendering.md
+  - Inverse rendering: inverse.md
   - API:
       - jaxpbr.brdf: api/brdf.md
       - jaxpbr.sampling: api/sampling.md
@@ -32,6 +33,7 @@ nav:
       - jaxpbr.io: api/io.md
       - jaxpbr.tonemap: api/tonemap.md
       - jaxpbr.fit: api/fit.md
+      - jaxpbr.inverse: api/inverse.md
       - jaxpbr.raster: api/raster.md
       - jaxpbr.raster.deferred: api/deferred.md
       - jaxpbr.raster.shadow: api/shadow.md

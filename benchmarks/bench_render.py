@@ -52,9 +52,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing as mp
 import os
 import platform
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -63,77 +63,24 @@ from typing import Any
 
 import numpy as np
 
+# `python benchmarks/x.py` puts benchmarks/ on sys.path, `python -m benchmarks.x`
+# does not; spawned case processes inherit the path.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _harness import (
+    compile_jit,
+    cpu_model,
+    fmt_mib,
+    measure,
+    peak_mib,
+    spawn,
+    status_mib,
+    time_calls,
+)
+
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 HDRI = DATA / "hdri_polyhaven_1k_threejs" / "venice_sunset_1k.hdr"
 FRAME_GOAL_S = 1.0
 MEMORY_GOAL_MIB = 2048.0
-
-
-def _status_mib(field: str) -> float:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(field + ":"):
-                return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _peak_mib() -> float:
-    return _status_mib("VmHWM")
-
-
-def _time(fn: Callable[[], Any], repeats: int, keep: list | None = None) -> dict:
-    """First call and best/median of ``repeats`` more; the last output is appended
-    to ``keep`` if given."""
-    import jax
-
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        del out
-        t1 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t1)
-    if keep is not None:
-        keep.append(out)
-    return {
-        "first_s": first,
-        "best_s": min(times),
-        "median_s": float(np.median(times)),
-    }
-
-
-def _compile(fn: Callable, *args: Any) -> tuple[Callable, float, float | None]:
-    """``jax.jit(fn)`` compiled for ``args``: the executable, the seconds spent
-    lowering and compiling, and XLA's buffer total (arguments + outputs +
-    temporaries of the buffer assignment, MiB)."""
-    import jax
-
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    seconds = time.perf_counter() - t0
-    mib = None
-    try:
-        m = compiled.memory_analysis()
-        if m is not None:
-            mib = (
-                m.argument_size_in_bytes
-                + m.output_size_in_bytes
-                + m.temp_size_in_bytes
-                - m.alias_size_in_bytes
-            ) / 2**20
-    except Exception:
-        pass
-    return compiled, seconds, mib
-
-
-def _measure(fn: Callable, args: tuple, repeats: int, keep: list | None = None) -> dict:
-    compiled, compile_s, mib = _compile(fn, *args)
-    t = _time(lambda: compiled(*args), repeats, keep)
-    t.update(compile_s=compile_s, first_s=compile_s + t["first_s"], xla_mib=mib)
-    t["peak_mib"] = _peak_mib()
-    return t
 
 
 # ---------------------------------------------------------------------------------
@@ -220,9 +167,9 @@ def _frame(cfg: dict, s: dict) -> dict:
     args = (scene, s["view"], s["proj"], lights, s["maps"], env)
     out: dict = {"setup_mib": s["setup_mib"]}
     keep: list = []
-    out["frame"] = _measure(frame, args, cfg["repeats"], keep)
+    out["frame"] = measure(frame, args, cfg["repeats"], keep)
     f = keep.pop()
-    out["frame+shadow"] = _measure(
+    out["frame+shadow"] = measure(
         with_shadow, (scene, s["view"], s["proj"], lights, env), cfg["repeats"]
     )
     rad = np.asarray(f.radiance)
@@ -274,25 +221,25 @@ def _stages(cfg: dict, s: dict) -> dict:
         return run
 
     out: dict = {"setup_mib": s["setup_mib"]}
-    out["rasterize_scene"] = _measure(raster, (scene, vp), r)
+    out["rasterize_scene"] = measure(raster, (scene, vp), r)
     clip, vis = jax.jit(raster)(scene, vp)
-    out["build_scene_gbuffer"] = _measure(build_scene_gbuffer, (vis, scene, clip), r)
+    out["build_scene_gbuffer"] = measure(build_scene_gbuffer, (vis, scene, clip), r)
     g = jax.jit(build_scene_gbuffer)(vis, scene, clip)
     size = cfg["shadow_size"]
-    out[f"shadow_maps {size}^2"] = _measure(shadow_map(size), (scene, lights), r)
+    out[f"shadow_maps {size}^2"] = measure(shadow_map(size), (scene, lights), r)
     if not cfg["quick"]:
-        out[f"shadow_maps {2 * size}^2"] = _measure(
+        out[f"shadow_maps {2 * size}^2"] = measure(
             shadow_map(2 * size), (scene, lights), r
         )
-    out["shadow_visibility"] = _measure(lookup, (maps, g), r)
+    out["shadow_visibility"] = measure(lookup, (maps, g), r)
     visibility = jax.jit(lookup)(maps, g)
     shade_args = (g, vp, lights, visibility, env)
-    out["shade_gbuffer"] = _measure(shade(True, True), shade_args, r)
-    out["  sun only"] = _measure(shade(True, False), shade_args, r)
-    out["  environment only"] = _measure(shade(False, True), shade_args, r)
+    out["shade_gbuffer"] = measure(shade(True, True), shade_args, r)
+    out["  sun only"] = measure(shade(True, False), shade_args, r)
+    out["  environment only"] = measure(shade(False, True), shade_args, r)
     # The whole frame as one program, in the same process (same load).
     frame, _ = _frame_fns(cfg, res)
-    out["render_scene (one program)"] = _measure(
+    out["render_scene (one program)"] = measure(
         frame, (scene, s["view"], s["proj"], lights, maps, env), r
     )
     out["covered_pixels"] = int(np.asarray(g.mask).sum())
@@ -324,7 +271,7 @@ def _batch(cfg: dict, s: dict) -> dict:
     out: dict = {"setup_mib": s["setup_mib"], "views": n, "res": side}
 
     # One jitted single-view program, called once per view.
-    single, compile_s, mib = _compile(
+    single, compile_s, mib = compile_jit(
         frame, scene, views[0], projs[0], lights, maps, env
     )
 
@@ -335,10 +282,10 @@ def _batch(cfg: dict, s: dict) -> dict:
         ]
 
     keep: list = []
-    t = out["one view per call"] = _time(loop, r, keep)
+    t = out["one view per call"] = time_calls(loop, r, keep)
     t.update(compile_s=compile_s, first_s=compile_s + t["first_s"], xla_mib=mib)
-    t["peak_mib"] = _peak_mib()
-    out["one call"] = _measure(
+    t["peak_mib"] = peak_mib()
+    out["one call"] = measure(
         lambda *a: frame(*a).radiance, (scene, views, projs, lights, maps, env), r, keep
     )
 
@@ -357,7 +304,7 @@ def _batch(cfg: dict, s: dict) -> dict:
         t0 = time.perf_counter()
         keep.append(jax.block_until_ready(batched()))
         first = time.perf_counter() - t0
-        out["render_batch"] = {"first_s": first, "peak_mib": _peak_mib()}
+        out["render_batch"] = {"first_s": first, "peak_mib": peak_mib()}
     # The images agree between the three paths.
     a = np.stack([np.asarray(x) for x in keep[0]])
     scale = float(np.abs(a).max())
@@ -371,48 +318,20 @@ def _batch(cfg: dict, s: dict) -> dict:
 CASES = {"frame": _frame, "stages": _stages, "batch": _batch}
 
 
-def _run(case: str, cfg: dict, queue: mp.Queue) -> None:
+def _run(case: str, cfg: dict, queue: Any) -> None:
     try:
         t0 = time.perf_counter()
         s = _setup(cfg)
-        s["setup_mib"] = _status_mib("VmRSS")
+        s["setup_mib"] = status_mib("VmRSS")
         setup_s = time.perf_counter() - t0
         result = CASES[case](cfg, s)
-        result.update(case=case, setup_s=setup_s, peak_mib=_peak_mib())
+        result.update(case=case, setup_s=setup_s, peak_mib=peak_mib())
         queue.put(result)
     except Exception as error:
         import traceback
 
         traceback.print_exc()
         queue.put({"case": case, "error": f"{type(error).__name__}: {error}"})
-
-
-def _spawn(case: str, cfg: dict) -> dict:
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    p = ctx.Process(target=_run, args=(case, cfg, queue))
-    p.start()
-    try:
-        out = queue.get(timeout=1800)
-    except Exception:
-        out = {"case": case, "error": "no result (crashed or timed out)"}
-    p.join()
-    return out
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def _fmt_mib(x: float | None) -> str:
-    return "-" if x is None else f"{x:.0f} MiB"
 
 
 def main() -> None:
@@ -451,7 +370,7 @@ def main() -> None:
         "render_batch": not args.skip_render_batch,
     }
     print(
-        f"machine: {platform.machine()}, {os.cpu_count()} cpus ({_cpu_model()}), "
+        f"machine: {platform.machine()}, {os.cpu_count()} cpus ({cpu_model()}), "
         f"python {platform.python_version()}, jax {jax.__version__}, "
         f"numpy {np.__version__}, load average {os.getloadavg()[0]:.1f}"
     )
@@ -473,7 +392,7 @@ def main() -> None:
             f"map {cfg['shadow_size']}^2) in {time.perf_counter() - t0:.1f} s"
         )
         for case in args.cases.split(","):
-            r = results[case] = _spawn(case, cfg)
+            r = results[case] = spawn(_run, case, cfg)
             if "error" in r:
                 print(f"[{case}] error: {r['error']}")
                 continue
@@ -509,7 +428,7 @@ def _report(cfg: dict, results: dict[str, dict]) -> None:
                 f"| {label} | {t['best_s']:.3f} s | {t['median_s']:.3f} s | "
                 f"{t['compile_s']:.1f} s | {t['first_s']:.1f} s | "
                 f"{t['peak_mib']:.0f} MiB ({t['peak_mib'] - f['setup_mib']:+.0f}) | "
-                f"{_fmt_mib(t['xla_mib'])} |"
+                f"{fmt_mib(t['xla_mib'])} |"
             )
         best = f["frame+shadow"]["best_s"]
         peak = f["frame+shadow"]["peak_mib"]
@@ -555,7 +474,7 @@ def _report(cfg: dict, results: dict[str, dict]) -> None:
             print(
                 f"| {key} | {t['best_s']:.2f} s | {n / t['best_s']:.1f} | "
                 f"{t['first_s']:.1f} s | {t['peak_mib']:.0f} MiB | "
-                f"{_fmt_mib(t.get('xla_mib'))} |"
+                f"{fmt_mib(t.get('xla_mib'))} |"
             )
         if "render_batch" in b:
             t = b["render_batch"]

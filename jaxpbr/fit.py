@@ -1,9 +1,11 @@
 r"""Fitting: the one module that uses a numerical solver.
 
-Every fit in jaxpbr (tone curves, roughness remaps, later LTC tables and
-materials) goes through :func:`minimize` (a scalar loss, L-BFGS) or
-:func:`least_squares` (a residual vector, Levenberg-Marquardt or Gauss-Newton),
-and both go through one private function, the only code that imports the solver
+Every fit in jaxpbr (tone curves, roughness remaps, LTC tables, and materials,
+lights and poses through a render in :mod:`jaxpbr.inverse`) goes through
+:func:`minimize` (a scalar loss, L-BFGS), :func:`minimize_with_history` (the
+same, with a loss curve and progress) or :func:`least_squares` (a residual
+vector, Levenberg-Marquardt or Gauss-Newton). They go through two private
+functions, ``_solve`` and ``_lbfgs``, the only code that imports the solver
 library (jaxopt, archived upstream). No jaxopt type appears in this module's
 public API: results are :class:`FitResult`, options are plain Python, so the
 backend can move to optax or optimistix without changing a caller.
@@ -16,6 +18,8 @@ Conventions:
   object on each call (a module-level function, or one built once), and a second
   solve with new data of the same shapes does not recompile. A lambda or
   ``functools.partial`` made anew on each call compiles anew on each call.
+- :func:`minimize_with_history` runs the same L-BFGS in jitted chunks with the
+  host in between, to record a loss curve and report progress of long fits.
 - Constraints are reparameterisations (never clamping inside the loss): the
   solver works on unconstrained ``u`` and the loss sees ``p = g(u)``, with ``g``
   from :data:`CONSTRAINTS`: ``"real"`` (identity), ``"positive"``
@@ -61,6 +65,7 @@ __all__ = [
     "CONSTRAINTS",
     "LEAST_SQUARES_SOLVERS",
     "MINIMIZE_SOLVERS",
+    "FitHistory",
     "FitResult",
     "fit_beckmann_to_ggx",
     "fit_blinn_phong_to_beckmann",
@@ -69,6 +74,7 @@ __all__ = [
     "fit_tone_curve",
     "least_squares",
     "minimize",
+    "minimize_with_history",
 ]
 
 #: A parameter pytree: a dict, tuple, NamedTuple, ... of floating arrays.
@@ -94,6 +100,20 @@ class FitResult(NamedTuple):
     iterations: Int[Array, ""]
     converged: Bool[Array, ""]
     gradient_norm: Float[Array, ""]
+
+
+class FitHistory(NamedTuple):
+    """The path of a fit by :func:`minimize_with_history` (host arrays).
+
+    Attributes:
+        loss: The loss at the start and after each iteration taken,
+            ``(iterations + 1,)``.
+        gradient_norm: The gradient norm (in the unconstrained parameters) at
+            the same points.
+    """
+
+    loss: Float[np.ndarray, " steps"]
+    gradient_norm: Float[np.ndarray, " steps"]
 
 
 def _logit(p: Array) -> Array:
@@ -326,6 +346,157 @@ def minimize(
         max_iterations=max_iterations,
         tolerance=_tolerance(tolerance, params),
     )
+
+
+def _lbfgs(fun: Callable[..., Array], names: tuple[str, ...], tolerance: float) -> Any:
+    """The L-BFGS solver of ``fun`` over unconstrained parameters (stepped by hand)."""
+    import jaxopt  # see _solve
+
+    def objective(u: Params, *data: Any) -> Array:
+        return fun(_map_leaves(u, names, 0), *data)
+
+    return jaxopt.LBFGS(fun=objective, tol=tolerance, implicit_diff=False)
+
+
+@functools.partial(jax.jit, static_argnames=("fun", "names", "tolerance"))
+def _history_start(
+    fun: Callable[..., Array],
+    u: Params,
+    data: tuple[Any, ...],
+    *,
+    names: tuple[str, ...],
+    tolerance: float,
+) -> Any:
+    return _strongly_typed(_lbfgs(fun, names, tolerance).init_state(u, *data))
+
+
+def _strongly_typed(tree: Any) -> Any:
+    # The chunks return strongly typed leaves; a weakly typed one going in (a
+    # Python scalar's, or jaxopt's initial iteration count) would make the second
+    # chunk a new signature, and compile it again.
+    return jax.tree.map(lambda x: jax.lax.convert_element_type(x, x.dtype), tree)
+
+
+@functools.partial(
+    jax.jit, static_argnames=("fun", "names", "tolerance", "max_iterations", "steps")
+)
+def _history_steps(
+    fun: Callable[..., Array],
+    u: Params,
+    state: Any,
+    data: tuple[Any, ...],
+    *,
+    names: tuple[str, ...],
+    tolerance: float,
+    max_iterations: int,
+    steps: int,
+) -> tuple[Params, Any, Array, Array]:
+    solver = _lbfgs(fun, names, tolerance)
+
+    def step(carry: tuple[Params, Any], _: None) -> tuple[Any, tuple[Array, Array]]:
+        u, state = carry
+        # Once converged (or out of iterations) the iterate stays: L-BFGS's
+        # curvature pairs would be 0/0 at a zero step.
+        done = (state.error <= tolerance) | (state.iter_num >= max_iterations)
+        u_next, state_next = solver.update(u, state, *data)
+        carry = jax.tree.map(
+            lambda old, new: jnp.where(done, old, new), (u, state), (u_next, state_next)
+        )
+        return carry, (carry[1].value, carry[1].error)
+
+    (u, state), (values, errors) = jax.lax.scan(step, (u, state), None, length=steps)
+    return u, state, values, errors
+
+
+def minimize_with_history(
+    loss: Callable[..., Float[Array, ""]],
+    params: Params,
+    *data: Any,
+    constraints: Any = None,
+    max_iterations: int = 500,
+    tolerance: float | None = None,
+    report_every: int = 10,
+    callback: Callable[[int, float, float], None] | None = None,
+) -> tuple[FitResult, FitHistory]:
+    r"""Minimises a scalar loss by L-BFGS, recording its path and reporting progress.
+
+    The same problem, solver and stopping rule as :func:`minimize`, run in
+    jitted chunks of ``report_every`` iterations with the host in between: it
+    records the loss after every iteration (for loss curves) and calls
+    ``callback`` after every chunk (for progress, e.g. of a fit through a
+    renderer that takes minutes). A chunk compiles once; the last one may run
+    past convergence, where the iterate stays fixed.
+
+    Args:
+        loss: Pure function ``loss(params, *data) -> scalar``; static.
+        params: Initial parameter pytree.
+        *data: Arrays the loss reads (traced).
+        constraints: As for :func:`minimize`.
+        max_iterations: Iteration cap.
+        tolerance: As for :func:`minimize`.
+        report_every: Iterations per chunk (>= 1).
+        callback: ``callback(iterations, loss, gradient_norm)`` after each chunk,
+            on the host; ``None``: silent.
+
+    Returns:
+        ``(result, history)``: the :class:`FitResult` and the
+        :class:`FitHistory`.
+
+    Raises:
+        ValueError: As :func:`minimize`, or for ``report_every < 1``.
+
+    Gradient contract:
+        None: the chunks leave the traced program, so the result is not
+        differentiable w.r.t. ``data``; use :func:`minimize` for implicit
+        gradients.
+
+    Examples:
+        >>> def loss(p, target):
+        ...     return jnp.sum((p["x"] - target) ** 2)
+        >>> result, history = minimize_with_history(
+        ...     loss, {"x": jnp.array(1.0)}, jnp.array(3.0))
+        >>> round(float(result.params["x"]), 4), history.loss[0].item()
+        (3.0, 4.0)
+    """
+    _check_options("lbfgs", MINIMIZE_SOLVERS, max_iterations)
+    if report_every < 1:
+        raise ValueError(f"report_every must be >= 1, got {report_every!r}")
+    names = _constraint_names(constraints, params)
+    tol = _tolerance(tolerance, params)
+    u = _strongly_typed(_map_leaves(params, names, 1))
+    state = _history_start(loss, u, data, names=names, tolerance=tol)
+    losses = [np.asarray(state.value)[None]]
+    # jaxopt starts the error at inf; the history starts at the true norm.
+    start_norm = jnp.sqrt(sum(jnp.sum(g * g) for g in jax.tree.leaves(state.grad)))
+    norms = [np.asarray(start_norm)[None]]
+    while not (state.error <= tol or state.iter_num >= max_iterations):
+        u, state, values, errors = _history_steps(
+            loss,
+            u,
+            state,
+            data,
+            names=names,
+            tolerance=tol,
+            max_iterations=max_iterations,
+            steps=report_every,
+        )
+        losses.append(np.asarray(values))
+        norms.append(np.asarray(errors))
+        if callback is not None:
+            callback(int(state.iter_num), float(state.value), float(state.error))
+    taken = int(state.iter_num)
+    history = FitHistory(
+        loss=np.concatenate(losses)[: taken + 1],
+        gradient_norm=np.concatenate(norms)[: taken + 1],
+    )
+    result = FitResult(
+        params=_map_leaves(u, names, 0),
+        loss=jnp.asarray(state.value),
+        iterations=jnp.asarray(taken, jnp.int32),
+        converged=jnp.asarray(state.error <= tol),
+        gradient_norm=jnp.asarray(state.error),
+    )
+    return result, history
 
 
 def least_squares(

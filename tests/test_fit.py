@@ -106,6 +106,43 @@ def line(x, *, slope, offset):
     return slope * x + offset
 
 
+def test_minimize_with_history_matches_minimize_and_records_a_descent():
+    # The problem is the Rosenbrock function of four variables (minimum 0 at all
+    # ones), whose curved valley takes L-BFGS a few dozen iterations.
+    def rosenbrock(p, scale):
+        x = p["x"]
+        return scale * jnp.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2)
+
+    init = {"x": jnp.array([-1.2, 1.0, -0.5, 0.8])}
+    reports = []
+    result, history = fit.minimize_with_history(
+        rosenbrock,
+        init,
+        jnp.asarray(1.0),
+        tolerance=1e-4,
+        report_every=7,
+        callback=lambda *r: reports.append(r),
+    )
+    reference = fit.minimize(rosenbrock, init, jnp.asarray(1.0), tolerance=1e-4)
+    assert bool(result.converged) and bool(reference.converged)
+    np.testing.assert_allclose(result.params["x"], 1.0, atol=1e-3)
+    # The same solver from the same start: the same path, to rounding (the two
+    # programs are fused differently, which shifts the last iteration or two).
+    assert abs(int(result.iterations) - int(reference.iterations)) <= 2
+    np.testing.assert_allclose(result.params["x"], reference.params["x"], atol=1e-5)
+    taken = int(result.iterations)
+    assert history.loss.shape == history.gradient_norm.shape == (taken + 1,)
+    assert history.loss[0] == pytest.approx(float(rosenbrock(init, 1.0)))
+    assert history.loss[-1] == pytest.approx(float(result.loss))
+    # L-BFGS's line search enforces sufficient decrease: the curve never rises.
+    assert np.all(np.diff(history.loss) <= 0.0)
+    assert np.all(np.isfinite(history.gradient_norm))
+    # One report per chunk of 7 iterations, the last at the final iteration.
+    assert len(reports) == -(-taken // 7)
+    assert reports[-1][0] == taken
+    assert reports[-1][2] <= 1e-4
+
+
 def test_gradient_through_a_fit_matches_finite_differences(x64):
     # Implicit differentiation of the optimality condition J^T r = 0. For a line
     # fit, the fitted slope is linear in y: d slope / d y_i = (x_i - mean x) / Sxx
@@ -164,6 +201,18 @@ def test_gradient_through_a_fit_matches_finite_differences(x64):
                 quadratic_loss, {"x": 1.0, "y": 1.0}, 0.0, max_iterations=0
             ),
             "max_iterations must be a positive int",
+        ),
+        (
+            lambda: fit.minimize_with_history(
+                quadratic_loss, {"x": 1.0, "y": 1.0}, 0.0, report_every=0
+            ),
+            "report_every must be >= 1",
+        ),
+        (
+            lambda: fit.minimize_with_history(
+                quadratic_loss, {"x": -1.0, "y": 1.0}, 0.0, constraints="positive"
+            ),
+            "outside the open domain",
         ),
         (
             lambda: fit.fit_curve(

@@ -44,9 +44,11 @@ from jaxpbr.raster import deferred as deferred
 from jaxpbr.raster import shadow as shadow
 from jaxpbr.raster.antialias import antialias as antialias
 from jaxpbr.raster.antialias import antialias_topology as antialias_topology
+from jaxpbr.raster.camera import axis_angle_matrix as axis_angle_matrix
 from jaxpbr.raster.camera import look_at as look_at
 from jaxpbr.raster.camera import orthographic as orthographic
 from jaxpbr.raster.camera import perspective as perspective
+from jaxpbr.raster.camera import rigid_transform as rigid_transform
 from jaxpbr.raster.camera import transform_points as transform_points
 from jaxpbr.raster.clip import ClippedTriangles as ClippedTriangles
 from jaxpbr.raster.clip import clip_near_plane as clip_near_plane

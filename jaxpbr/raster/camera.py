@@ -26,7 +26,20 @@ from jaxtyping import Array, ArrayLike, Float
 
 from jaxpbr import _math
 
-__all__ = ["look_at", "orthographic", "perspective", "transform_points"]
+__all__ = [
+    "axis_angle_matrix",
+    "look_at",
+    "orthographic",
+    "perspective",
+    "rigid_transform",
+    "transform_points",
+]
+
+# Below this squared angle (rad^2) the Rodrigues coefficients are evaluated by their
+# Taylor series: the first omitted terms, theta^6/5040 and theta^6/40320, are below
+# 1e-16 there, and sin(theta)/theta itself would lose float32 digits (and its
+# gradient divide by zero at theta = 0).
+_SERIES_THETA_SQUARED = 1e-4
 
 
 def _stack_matrix(rows: list[list[Array]]) -> Array:
@@ -239,3 +252,87 @@ def transform_points(
         + m[..., 2] * p[..., 2:3]
         + m[..., 3]
     )
+
+
+def axis_angle_matrix(
+    axis_angle: Float[ArrayLike, "*batch 3"],
+) -> Float[Array, "*batch 3 3"]:
+    r"""Rotation matrix of an axis-angle vector (Rodrigues' formula).
+
+    For :math:`r = \theta\,\hat k` (direction: the axis, right-handed; length:
+    the angle in radians) and :math:`K = [r]_\times` its cross-product matrix,
+
+    .. math:: R = I + \frac{\sin\theta}{\theta} K
+        + \frac{1 - \cos\theta}{\theta^2} K^2
+
+    with both coefficients taken from their Taylor series near
+    :math:`\theta = 0`, so the rotation and its gradient are smooth there (the
+    natural parameterisation of a pose to fit: three unconstrained numbers,
+    no normalisation).
+
+    Args:
+        axis_angle: The rotation vector :math:`r`, radians.
+
+    Returns:
+        The rotation matrix (acts on column vectors).
+
+    Gradient contract:
+        Smooth everywhere, including :math:`r = 0`.
+
+    References:
+        Murray, Li, Sastry. "A Mathematical Introduction to Robotic
+        Manipulation", CRC Press 1994, section 2.2 (Rodrigues' formula).
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> r = axis_angle_matrix(jnp.array([0.0, 0.0, jnp.pi / 2]))
+        >>> (r @ jnp.array([1.0, 0.0, 0.0])).round(6).tolist()
+        [0.0, 1.0, 0.0]
+    """
+    r = jnp.asarray(axis_angle)
+    if r.shape[-1:] != (3,):
+        raise ValueError(f"axis_angle must have a last axis of 3, got shape {r.shape}")
+    t2 = _math.dot(r, r)
+    small = t2 < _SERIES_THETA_SQUARED
+    t2_safe = jnp.where(small, 1.0, t2)
+    theta = jnp.sqrt(t2_safe)
+    a = jnp.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, jnp.sin(theta) / theta)
+    b = jnp.where(
+        small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - jnp.cos(theta)) / t2_safe
+    )
+    x, y, z = r[..., 0], r[..., 1], r[..., 2]
+    zero = jnp.zeros_like(x)
+    k = _stack_matrix([[zero, -z, y], [z, zero, -x], [-y, x, zero]])
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=k.dtype), k.shape)
+    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+def rigid_transform(
+    axis_angle: Float[ArrayLike, "*#batch 3"],
+    translation: Float[ArrayLike, "*#batch 3"],
+) -> Float[Array, "*batch 4 4"]:
+    r"""Model matrix of a rotation then a translation, :math:`p' = R\,p + t`.
+
+    Args:
+        axis_angle: The rotation as :func:`axis_angle_matrix` takes it, radians.
+        translation: The translation :math:`t`, world units.
+
+    Returns:
+        The 4x4 matrix :math:`\begin{pmatrix} R & t \\ 0 & 1 \end{pmatrix}`.
+
+    Gradient contract:
+        Smooth in both arguments (:func:`axis_angle_matrix`).
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> m = rigid_transform(jnp.zeros(3), jnp.array([1.0, 2.0, 3.0]))
+        >>> m[:3, 3].tolist(), m[3].tolist()
+        ([1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0])
+    """
+    r, t = jnp.broadcast_arrays(jnp.asarray(axis_angle), jnp.asarray(translation))
+    rot = axis_angle_matrix(r)
+    top = jnp.concatenate([rot, t[..., :, None]], axis=-1)
+    bottom = jnp.broadcast_to(
+        jnp.array([0.0, 0.0, 0.0, 1.0], top.dtype), (*top.shape[:-2], 1, 4)
+    )
+    return jnp.concatenate([top, bottom], axis=-2)

@@ -57,14 +57,16 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Bool, Float
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxpbr import brdf, envmap, gltf, ibl, ltc
 from jaxpbr._math import dot, safe_normalize, squared_norm
 from jaxpbr.raster import shadow
 from jaxpbr.raster._pytree import register
+from jaxpbr.raster.antialias import antialias
 from jaxpbr.raster.camera import look_at, perspective, transform_points
 from jaxpbr.raster.gbuffer import GBuffer, build_scene_gbuffer, rasterize_scene
+from jaxpbr.raster.rasterizer import Visibility
 
 __all__ = [
     "IRRADIANCE_MODES",
@@ -963,6 +965,8 @@ def render_scene(
     background: Float[ArrayLike, "*#background 3"] | None = None,
     multiple_scattering: str = "kulla_conty2017",
     hdr_dtype: Any = None,
+    topology: Int[ArrayLike, "num_triangles 3"] | None = None,
+    visibility: Visibility | None = None,
 ) -> Frame:
     r"""Renders a glTF scene: rasterise, build the G-buffer, shade.
 
@@ -990,6 +994,16 @@ def render_scene(
         hdr_dtype: Dtype of :attr:`Frame.radiance` (e.g. ``jnp.float16``:
             values beyond its range are clamped to its largest finite value);
             ``None`` keeps the computation's.
+        topology: :func:`~jaxpbr.raster.antialias_topology` of
+            ``scene.triangles``: when given, the radiance is antialiased along
+            silhouettes (:func:`~jaxpbr.raster.antialias`), which gives
+            gradients w.r.t. vertex positions and camera their silhouettes'
+            motion; ``None``: not antialiased.
+        visibility: The visibility buffer of these views
+            (:func:`~jaxpbr.raster.gbuffer.rasterize_scene` of the same clip
+            positions), reused instead of rasterising again: a fit of materials,
+            lights or textures under a fixed camera and geometry rasterises once,
+            outside its loop. Its resolution must be ``resolution``.
 
     Returns:
         The frame.
@@ -997,32 +1011,41 @@ def render_scene(
     Gradient contract:
         That of :func:`shade_gbuffer` composed with the G-buffer's: interior
         gradients w.r.t. vertex positions and camera flow through the
-        barycentrics; coverage and shadow tests are discrete.
+        barycentrics; with ``topology``, silhouettes move too (that of
+        :func:`~jaxpbr.raster.antialias`); coverage without it and shadow tests
+        are discrete.
     """
     vp = jnp.asarray(projection) @ jnp.asarray(view)
     clip = transform_points(vp, scene.positions)
     # Barriers between the stages keep XLA from fusing across them: one fused
     # program ran 1.8x slower than the stages at 512^2 (bench_render).
-    vis = jax.lax.optimization_barrier(
-        rasterize_scene(clip, scene, resolution=resolution)
-    )
+    if visibility is None:
+        visibility = rasterize_scene(clip, scene, resolution=resolution)
+    elif visibility.triangle_id.shape[-2:] != tuple(resolution):
+        raise ValueError(
+            f"visibility has resolution {visibility.triangle_id.shape[-2:]}, "
+            f"expected {tuple(resolution)}"
+        )
+    vis = jax.lax.optimization_barrier(visibility)
     g = jax.lax.optimization_barrier(build_scene_gbuffer(vis, scene, clip))
     v = -camera_rays(vp, resolution=resolution)
-    visibility = None
+    shadowed = None
     if lights is not None and shadows is not None:
-        visibility = jax.lax.optimization_barrier(_light_visibility(shadows, lights, g))
+        shadowed = jax.lax.optimization_barrier(_light_visibility(shadows, lights, g))
     mask = g.alpha_mask if g.alpha_mask is not None else g.mask
     g = dataclasses.replace(g, mask=mask)
     radiance = shade_gbuffer(
         g,
         v,
         lights=lights,
-        light_visibility=visibility,
+        light_visibility=shadowed,
         area_lights=area_lights,
         environment=environment,
         background=background,
         multiple_scattering=multiple_scattering,
     )
+    if topology is not None:
+        radiance = antialias(radiance, vis, clip, scene.triangles, topology=topology)
     if hdr_dtype is not None:
         top = float(jnp.finfo(hdr_dtype).max)
         radiance = jnp.clip(radiance, -top, top).astype(hdr_dtype)

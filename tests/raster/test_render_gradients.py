@@ -11,15 +11,17 @@ same surface), so the difference converges to the derivative.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _gltf_scenes import write_textured_quad
 from test_render import RESOLUTION, cameras, sun, write_scene
 
-from jaxpbr import gltf
-from jaxpbr.raster import deferred, transform_points
+from jaxpbr import color, gltf, tonemap
+from jaxpbr.raster import deferred, look_at, perspective, transform_points
 from jaxpbr.raster.gbuffer import rasterize_scene
 
 # Central differences in float32 of an image sum: step 1e-2 of parameters of
@@ -126,3 +128,85 @@ def test_vertex_position_gradients_on_covered_pixels(setup):
 
     ad = _check(loss, jnp.asarray(0.0), jnp.asarray(1.0))
     assert abs(ad) > 1e-3
+
+
+def test_environment_texel_exposure_and_tone_curve_gradients(setup):
+    # Through prepare_environment (cube resampling, GGX prefilter, SH), the shading
+    # and the display transform: the loss is the tone-mapped, encoded image, so one
+    # gradient reaches the map's texels, the exposure and the curve's constants.
+    scene, view, proj = setup
+    env = jax.random.uniform(jax.random.PRNGKey(0), (8, 16, 3), minval=0.2, maxval=2.0)
+
+    def loss(p):
+        environment = deferred.prepare_environment(
+            p["env"], prefilter_size=8, num_samples=8, irradiance="sh"
+        )
+        image = deferred.render_scene(
+            scene,
+            view,
+            proj,
+            resolution=RESOLUTION,
+            environment=environment,
+            background=jnp.zeros(3),
+            multiple_scattering="none",
+        ).radiance
+        shown = tonemap.tonemap(
+            p["exposure"] * image,
+            method="reinhard_extended",
+            params={"white_point": p["white"]},
+        )
+        return jnp.sum(color.srgb_encode(jnp.clip(shown, 0.0, 1.0)))
+
+    x = {"env": env, "exposure": jnp.asarray(0.8), "white": jnp.asarray(3.0)}
+    for name, d in {
+        "env": jax.random.normal(jax.random.PRNGKey(1), env.shape),
+        "exposure": jnp.asarray(1.0),
+        "white": jnp.asarray(1.0),
+    }.items():
+        direction = jax.tree.map(jnp.zeros_like, x) | {name: d}
+        ad = _check(loss, x, direction)
+        assert abs(ad) > 1e-3, name
+
+
+def test_texel_and_camera_gradients(tmp_path):
+    # The textured quad: its base colour texels (sampled nearest, so the image is
+    # linear in each texel) and the camera's position, on the pixels the quad
+    # covers from all three eye positions of the difference.
+    scene = gltf.load_gltf(write_textured_quad(tmp_path / "quad.gltf", 4))
+    chain = scene.info.slot_lookups("base_color")[0].chain
+    proj = perspective(math.radians(50.0), 1.0, 0.1, 10.0)
+    lights = dataclasses.replace(sun(), intensity=jnp.array([3.0]))
+    up = jnp.array([0.0, 1.0, 0.0])
+    eye0 = jnp.array([0.3, 2.0, 2.0])
+    step = jnp.array([1.0, 0.5, 0.0])
+
+    def coverage(eye):
+        clip = transform_points(proj @ look_at(eye, jnp.zeros(3), up), scene.positions)
+        return np.asarray(rasterize_scene(clip, scene, resolution=(32, 32)).triangle_id)
+
+    ids = [coverage(eye0 + t * step) for t in (-STEP, 0.0, STEP)]
+    weight = jnp.asarray((ids[0] >= 0) & (ids[1] >= 0) & (ids[2] >= 0), jnp.float32)
+    assert weight.sum() > 100
+
+    def loss(p):
+        images = list(scene.images)
+        images[chain] = dataclasses.replace(images[chain], texels=p["texels"])
+        s = dataclasses.replace(scene, images=tuple(images))
+        view = look_at(p["eye"], jnp.zeros(3), up)
+        image = deferred.render_scene(
+            s,
+            view,
+            proj,
+            resolution=(32, 32),
+            lights=lights,
+            background=jnp.zeros(3),
+            multiple_scattering="none",
+        ).radiance
+        return jnp.sum(image * weight[..., None])
+
+    x = {"texels": scene.images[chain].texels, "eye": eye0}
+    texels = jax.random.uniform(jax.random.PRNGKey(2), x["texels"].shape)
+    for name, d in {"texels": texels, "eye": step}.items():
+        direction = jax.tree.map(jnp.zeros_like, x) | {name: d}
+        ad = _check(loss, x, direction)
+        assert abs(ad) > 1e-3, name
