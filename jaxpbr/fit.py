@@ -355,7 +355,14 @@ def _lbfgs(fun: Callable[..., Array], names: tuple[str, ...], tolerance: float) 
     def objective(u: Params, *data: Any) -> Array:
         return fun(_map_leaves(u, names, 0), *data)
 
-    return jaxopt.LBFGS(fun=objective, tol=tolerance, implicit_diff=False)
+    # Backtracking to the strong Wolfe conditions, not jaxopt's default zoom search:
+    # zoom traces the loss and its gradient in several places, so a fit through a
+    # renderer compiled 1.4-1.7x longer (tests/test_inverse.py: 107 s against 74 s
+    # for its five fits, each still converging; backtracking takes more, cheaper
+    # iterations: 51 against 29 for the material factors).
+    return jaxopt.LBFGS(
+        fun=objective, tol=tolerance, implicit_diff=False, linesearch="backtracking"
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("fun", "names", "tolerance"))
@@ -420,7 +427,9 @@ def minimize_with_history(
 ) -> tuple[FitResult, FitHistory]:
     r"""Minimises a scalar loss by L-BFGS, recording its path and reporting progress.
 
-    The same problem, solver and stopping rule as :func:`minimize`, run in
+    The same problem and stopping rule as :func:`minimize` (L-BFGS, with a
+    backtracking line search to the strong Wolfe conditions, which compiles
+    faster than :func:`minimize`'s zoom search), run in
     jitted chunks of ``report_every`` iterations with the host in between: it
     records the loss after every iteration (for loss curves) and calls
     ``callback`` after every chunk (for progress, e.g. of a fit through a

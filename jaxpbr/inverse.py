@@ -335,7 +335,7 @@ def _print_progress(
 
 
 def fit_render(
-    render: Callable[..., Array],
+    render: Callable[..., Float[Array, "*batch height width channels"]],
     params: Any,
     target: Float[ArrayLike, "*batch height width channels"],
     *data: Any,

@@ -106,7 +106,7 @@ def line(x, *, slope, offset):
     return slope * x + offset
 
 
-def test_minimize_with_history_matches_minimize_and_records_a_descent():
+def test_minimize_with_history_agrees_with_minimize_and_records_a_descent():
     # The problem is the Rosenbrock function of four variables (minimum 0 at all
     # ones), whose curved valley takes L-BFGS a few dozen iterations.
     def rosenbrock(p, scale):
@@ -126,9 +126,8 @@ def test_minimize_with_history_matches_minimize_and_records_a_descent():
     reference = fit.minimize(rosenbrock, init, jnp.asarray(1.0), tolerance=1e-4)
     assert bool(result.converged) and bool(reference.converged)
     np.testing.assert_allclose(result.params["x"], 1.0, atol=1e-3)
-    # The same solver from the same start: the same path, to rounding (the two
-    # programs are fused differently, which shifts the last iteration or two).
-    assert abs(int(result.iterations) - int(reference.iterations)) <= 2
+    # L-BFGS with another line search (backtracking, not zoom): another path to
+    # the same minimum.
     np.testing.assert_allclose(result.params["x"], reference.params["x"], atol=1e-5)
     taken = int(result.iterations)
     assert history.loss.shape == history.gradient_norm.shape == (taken + 1,)

@@ -193,7 +193,7 @@ def render_material(p, scene, view, proj, lights, vis):
 
 
 def test_recover_material_factors_in_linear_space(quad):
-    # Measured: 28 iterations, largest error 2e-5.
+    # Measured: 51 iterations, largest error 4e-5.
     scene, view, proj = quad
     vis = _visibility(scene, view, proj, (32, 32))
     lights = _lights(jnp.array([[-0.5, 1.0, 0.8], [0.4, 0.8, -0.3]]), 3.0)
@@ -246,7 +246,7 @@ def test_recover_texel_maps_in_log_space(quad):
     # images each lit by one point light placed where the mirror direction of one
     # texel's centre points (so every texel shows a highlight). Log space: the
     # highlights would otherwise outweigh the diffuse pixels that pin base colour.
-    # Measured: 307 iterations, largest error 3e-6.
+    # Measured: 204 iterations, largest error 5e-6.
     scene, view, proj = quad
     vis = _visibility(scene, view, proj, (24, 24))
     centres = (jnp.arange(TEXELS) + 0.5) / TEXELS * 2.0 - 1.0
@@ -300,7 +300,7 @@ def test_recover_light_position_in_display_space(quad):
     # One of two point lights is placed 0.5 m from where it was. In linear space
     # the fit runs away (the mismatched highlights are cheapest to dim by moving
     # the light off to y = 6); the tone-mapped image compresses them and the fit
-    # lands. Measured: 30 iterations, error 1e-6.
+    # lands. Measured: 42 iterations, error 2e-5.
     scene, view, proj = quad
     vis = _visibility(scene, view, proj, (32, 32))
     known = jnp.array([-0.5, 1.0, 0.8])
@@ -376,7 +376,11 @@ def render_silhouettes(p, vertices, triangles, topology, views, proj):
 def test_recover_pose_from_silhouettes():
     # Rotation (17, 23 and 11 degrees about the axes) and translation of an egg
     # from its antialiased silhouettes in three views (front, side, top), starting
-    # from the identity. Measured: 23 iterations, errors 3e-6 rad and 4e-7 m.
+    # from the identity. Measured: 25 iterations, errors 9e-4 rad and 3e-4 m. The
+    # loss stalls at 1.5e-5 (a few pixels' worth): antialiasing blends only pixel
+    # pairs across a detected silhouette, so coverage stays discrete at a few
+    # pixels (edges at 45 degrees, slivers), and the loss has small steps there
+    # that a line search can stop at.
     vertices, triangles = egg()
     topology = antialias_topology(triangles)
     eyes = jnp.array([[0.0, 0.5, 4.0], [4.0, 1.0, 0.5], [0.5, 4.0, 1.0]])
@@ -391,6 +395,6 @@ def test_recover_pose_from_silhouettes():
     target = render_silhouettes(truth, *data)
     start = {"rotation": jnp.zeros(3), "translation": jnp.zeros(3)}
     result, _ = inverse.fit_render(
-        render_silhouettes, start, target, *data, tolerance=1e-5
+        render_silhouettes, start, target, *data, tolerance=1e-6
     )
     _check_recovered(result, truth)

@@ -5,8 +5,9 @@ previous one's outputs explicitly. :func:`rasterize` turns clip-space triangles
 into a :class:`Visibility` buffer; :func:`interpolate` turns vertex attributes and
 a visibility buffer into per-pixel attributes with screen-space derivatives;
 :func:`build_gbuffer` does that for positions, normals, texture coordinates and colours.
-Cameras (:func:`look_at`, :func:`perspective`, :func:`orthographic`) only build
-matrices, and lights and materials stay outside.
+Cameras (:func:`look_at`, :func:`perspective`, :func:`orthographic`) and poses
+(:func:`rigid_transform`, :func:`axis_angle_matrix`) only build matrices, and
+lights and materials stay outside.
 
 **Conventions, stated once.**
 
@@ -67,6 +68,7 @@ __all__ = [
     "Visibility",
     "antialias",
     "antialias_topology",
+    "axis_angle_matrix",
     "build_gbuffer",
     "clip_near_plane",
     "deferred",
@@ -76,6 +78,7 @@ __all__ = [
     "orthographic",
     "perspective",
     "rasterize",
+    "rigid_transform",
     "shadow",
     "transform_points",
 ]

@@ -263,11 +263,15 @@ _DEFAULT_DFG_SIZE = 64
 
 
 @functools.cache
-def _default_dfg_table() -> ibl.DFGTable:
-    # Built once per process, eagerly even when first needed inside a jit trace
-    # (a cached tracer would leak out of it).
+def _dfg_table(size: int) -> ibl.DFGTable:
+    # Built once per process and size, eagerly even when first needed inside a jit
+    # trace (a cached tracer would leak out of it).
     with jax.ensure_compile_time_eval():
-        return ibl.dfg_lut(size=_DEFAULT_DFG_SIZE)
+        return ibl.dfg_lut(size=size)
+
+
+def _default_dfg_table() -> ibl.DFGTable:
+    return _dfg_table(_DEFAULT_DFG_SIZE)
 
 
 def _power_preserving_size(height: int, prefilter_size: int) -> int:
@@ -334,7 +338,8 @@ def prepare_environment(
         prefilter_size: Face size of the prefiltered cube (a power of two).
         num_samples: GGX samples per prefiltered texel.
         irradiance: A name in :data:`IRRADIANCE_MODES`.
-        dfg_size: Size of the DFG table built when ``dfg_table`` is ``None``.
+        dfg_size: Size of the DFG table used when ``dfg_table`` is ``None`` (built
+            once per process and size).
         dfg_table: A DFG table to reuse (needs the sheen column for sheen
             materials).
 
@@ -371,10 +376,8 @@ def prepare_environment(
     )
     if dfg_table is not None:
         table = dfg_table
-    elif dfg_size == _DEFAULT_DFG_SIZE:
-        table = _default_dfg_table()
     else:
-        table = ibl.dfg_lut(size=dfg_size)
+        table = _dfg_table(dfg_size)
     return Environment(
         radiance=env,
         prefiltered=prefiltered,
@@ -603,6 +606,9 @@ def shade_gbuffer(
         table = environment.dfg_table
     if table is None and multiple_scattering != "none" and lights is not None:
         table = _default_dfg_table()
+    # The punctual lobe takes a table only for multiple scattering (brdf raises
+    # otherwise): the environment's is for the IBL; an explicit one is passed on.
+    lobe_table = table if multiple_scattering != "none" else dfg_table
     out = jnp.zeros((*batch, 3), dtype)
 
     if lights is not None:
@@ -632,7 +638,7 @@ def shade_gbuffer(
                 e * visibility[..., None],
                 tangent=tangent,
                 multiple_scattering=multiple_scattering,
-                dfg_table=table,
+                dfg_table=lobe_table,
             )
             return acc + radiance, None
 

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from _tolerances import atol, rtol
+from scipy.spatial.transform import Rotation
 
 from jaxpbr import raster
 
@@ -91,3 +92,61 @@ def test_jit_and_dtype(float_dtype):
         jnp.asarray(0.1, float_dtype), jnp.asarray(10.0, float_dtype),
     )  # fmt: skip
     np.testing.assert_allclose(np.asarray(p), np.asarray(eager), rtol=rtol(p))
+
+
+def test_axis_angle_matrix_matches_scipy_and_is_a_rotation():
+    # Reference: scipy 1.17 Rotation.from_rotvec, in float64; angles from 0 and
+    # below the series threshold up to nearly pi.
+    rng = np.random.default_rng(0)
+    axes = rng.normal(size=(32, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    angles = np.concatenate([[0.0, 1e-6, 5e-3, 0.02], rng.uniform(0.0, 3.1, 28)])
+    r = axes * angles[:, None]
+    m = np.asarray(raster.axis_angle_matrix(jnp.asarray(r, jnp.float32)))
+    ref = Rotation.from_rotvec(r).as_matrix()
+    np.testing.assert_allclose(m, ref, atol=1e-6)
+    eye = np.broadcast_to(np.eye(3), m.shape)
+    np.testing.assert_allclose(m @ np.swapaxes(m, -1, -2), eye, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.det(m), 1.0, atol=1e-6)
+
+
+def test_axis_angle_gradient_is_smooth_through_zero():
+    # d R / d r at r = 0 is the cross-product generator: d R / d r_x = [e_x]_x.
+    jac = jax.jacfwd(raster.axis_angle_matrix)(jnp.zeros(3))
+    generators = np.array(
+        [
+            [[0, 0, 0], [0, 0, -1], [0, 1, 0]],
+            [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
+            [[0, -1, 0], [1, 0, 0], [0, 0, 0]],
+        ],
+        np.float32,
+    )
+    np.testing.assert_allclose(np.moveaxis(np.asarray(jac), -1, 0), generators)
+    # Either side of the series threshold (theta^2 = 1e-4) the two branches agree
+    # in value and derivative, to float32 rounding.
+    axis = jnp.array([0.6, -0.8, 0.0])
+    f = jax.jacfwd(lambda t: raster.axis_angle_matrix(t * axis))
+    for t in (0.0099999, 0.0100001, 0.3):
+        d = np.asarray(f(jnp.asarray(t)))
+        h = 1e-3
+        with jax.enable_x64(True):
+            a64 = jnp.asarray(axis, jnp.float64)
+            fd = (
+                raster.axis_angle_matrix((t + h) * a64)
+                - raster.axis_angle_matrix((t - h) * a64)
+            ) / (2 * h)
+        np.testing.assert_allclose(d, np.asarray(fd), atol=1e-5)
+
+
+def test_rigid_transform_rotates_then_translates_and_batches():
+    r = jnp.array([[0.0, 0.0, math.pi / 2], [0.0, 0.0, 0.0]])
+    t = jnp.array([1.0, 2.0, 3.0])
+    m = raster.rigid_transform(r, t)
+    assert m.shape == (2, 4, 4)
+    p = _apply(m, [[1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(p[0, 0], [1.0, 3.0, 3.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(p[1, 0], [2.0, 2.0, 3.0, 1.0], atol=1e-6)
+    jitted = jax.jit(raster.rigid_transform)(r, t)
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(m), atol=1e-7)
+    vmapped = jax.vmap(raster.rigid_transform, in_axes=(0, None))(r, t)
+    np.testing.assert_allclose(np.asarray(vmapped), np.asarray(m), atol=1e-7)

@@ -155,6 +155,24 @@ def _hemisphere_normals(k=6):
     return np.stack([np.sin(theta), np.cos(theta), np.zeros_like(theta)], -1)
 
 
+def test_lights_and_environment_without_multiple_scattering_add(furnace):
+    # Regression: with an environment, the environment's DFG table was passed to
+    # the punctual lobe, which raised for multiple_scattering="none".
+    n = _hemisphere_normals()[None]
+    g = _gbuffer(np.zeros((1, 6, 3)), n)
+    m = brdf.MetallicRoughnessMaterial([0.8, 0.3, 0.2], 0.3, 0.5)
+    lights = _lights("directional", direction=(0.3, -1.0, 0.2))
+
+    def shade(**kw):
+        return deferred.shade_gbuffer(
+            g, g.normal, material=m, multiple_scattering="none", **kw
+        )
+
+    both = shade(lights=lights, environment=furnace)
+    apart = shade(lights=lights) + shade(environment=furnace)
+    np.testing.assert_allclose(both, apart, rtol=1e-5, atol=1e-7)
+
+
 def test_punctual_shading_is_the_sum_of_shade_punctual():
     n = _hemisphere_normals()[None]
     g = _gbuffer(np.full((1, 6, 3), [0.0, 0.0, 0.1]), n)

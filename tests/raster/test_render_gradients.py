@@ -170,12 +170,12 @@ def test_environment_texel_exposure_and_tone_curve_gradients(setup):
 
 def test_texel_and_camera_gradients(tmp_path):
     # The textured quad: its base colour texels (sampled nearest, so the image is
-    # linear in each texel) and the camera's position, on the pixels the quad
-    # covers from all three eye positions of the difference.
+    # linear in each texel), a point light's position and the camera's position,
+    # on the pixels the quad covers from all three eye positions of the difference.
     scene = gltf.load_gltf(write_textured_quad(tmp_path / "quad.gltf", 4))
     chain = scene.info.slot_lookups("base_color")[0].chain
     proj = perspective(math.radians(50.0), 1.0, 0.1, 10.0)
-    lights = dataclasses.replace(sun(), intensity=jnp.array([3.0]))
+    sunlight = dataclasses.replace(sun(), intensity=jnp.array([3.0]))
     up = jnp.array([0.0, 1.0, 0.0])
     eye0 = jnp.array([0.3, 2.0, 2.0])
     step = jnp.array([1.0, 0.5, 0.0])
@@ -193,6 +193,10 @@ def test_texel_and_camera_gradients(tmp_path):
         images[chain] = dataclasses.replace(images[chain], texels=p["texels"])
         s = dataclasses.replace(scene, images=tuple(images))
         view = look_at(p["eye"], jnp.zeros(3), up)
+        lamp = dataclasses.replace(
+            sunlight, kind=jnp.array([1], jnp.int32), position=p["lamp"][None]
+        )
+        lights = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), sunlight, lamp)
         image = deferred.render_scene(
             s,
             view,
@@ -204,9 +208,14 @@ def test_texel_and_camera_gradients(tmp_path):
         ).radiance
         return jnp.sum(image * weight[..., None])
 
-    x = {"texels": scene.images[chain].texels, "eye": eye0}
+    x = {
+        "texels": scene.images[chain].texels,
+        "eye": eye0,
+        "lamp": jnp.array([0.3, 0.7, -0.2]),
+    }
     texels = jax.random.uniform(jax.random.PRNGKey(2), x["texels"].shape)
-    for name, d in {"texels": texels, "eye": step}.items():
+    lamp_step = jnp.array([0.5, 1.0, -0.5])
+    for name, d in {"texels": texels, "eye": step, "lamp": lamp_step}.items():
         direction = jax.tree.map(jnp.zeros_like, x) | {name: d}
         ad = _check(loss, x, direction)
         assert abs(ad) > 1e-3, name
