@@ -388,11 +388,12 @@ def fit_render(
 
     Examples:
         >>> def render(p, base):  # a toy "renderer": a tinted image
-        ...     return base * p["tint"]
+        ...     return base * p["tint"][None, None, :]
         >>> base = jnp.ones((4, 4, 3))
+        >>> target = base * jnp.array([[[0.2, 0.4, 0.8]]])
         >>> result, history = fit_render(
-        ...     render, {"tint": jnp.array([0.5, 0.5, 0.5])},
-        ...     base * jnp.array([0.2, 0.4, 0.8]), base, constraints="positive")
+        ...     render, {"tint": jnp.array([0.5, 0.5, 0.5])}, target, base,
+        ...     constraints="positive")
         >>> result.params["tint"].round(3).tolist()
         [0.2, 0.4, 0.8]
     """

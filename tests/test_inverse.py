@@ -192,34 +192,6 @@ def render_material(p, scene, view, proj, lights, vis):
     return _render(dataclasses.replace(scene, materials=m), view, proj, lights, vis)
 
 
-def test_recover_material_factors_in_linear_space(quad):
-    # Measured: 51 iterations, largest error 4e-5.
-    scene, view, proj = quad
-    vis = _visibility(scene, view, proj, (32, 32))
-    lights = _lights(jnp.array([[-0.5, 1.0, 0.8], [0.4, 0.8, -0.3]]), 3.0)
-    truth = {
-        "base_color": jnp.array([0.8, 0.5, 0.3]),
-        "metallic": jnp.asarray(0.6),
-        "roughness": jnp.asarray(0.4),
-    }
-    target = render_material(truth, scene, view, proj, lights, vis)
-    start = {k: jnp.full_like(v, 0.5) for k, v in truth.items()}
-    result, history = inverse.fit_render(
-        render_material,
-        start,
-        target,
-        scene,
-        view,
-        proj,
-        lights,
-        vis,
-        constraints="unit_interval",
-        tolerance=1e-6,
-    )
-    _check_recovered(result, truth)
-    assert history.loss[-1] < 1e-6 * history.loss[0]
-
-
 def render_maps(p, scene, view, proj, light_positions, vis):
     """One image per light of the quad with per-texel maps from ``p``."""
     images = list(scene.images)
@@ -280,36 +252,42 @@ def test_recover_texel_maps_in_log_space(quad):
     _check_recovered(result, truth)
 
 
-def render_light(p, scene, view, proj, known, vis):
+MATERIAL = {
+    "base_color": jnp.array([0.8, 0.5, 0.3]),
+    "metallic": jnp.asarray(0.6),
+    "roughness": jnp.asarray(0.4),
+}
+KNOWN_LIGHT = (-0.5, 1.0, 0.8)
+LIGHT = (0.4, 0.8, -0.3)
+
+
+def render_lit(p, scene, view, proj, known, vis):
+    """The quad under a known point light and one at ``p["position"]``."""
     lights = _lights(jnp.stack([known, p["position"]]), 3.0)
-    return render_material(
-        {
-            "base_color": jnp.array([0.8, 0.5, 0.3]),
-            "metallic": jnp.asarray(0.6),
-            "roughness": jnp.asarray(0.4),
-        },
-        scene,
-        view,
-        proj,
-        lights,
-        vis,
-    )
+    return render_material(p, scene, view, proj, lights, vis)
 
 
-def test_recover_light_position_in_display_space(quad):
-    # One of two point lights is placed 0.5 m from where it was. In linear space
-    # the fit runs away (the mismatched highlights are cheapest to dim by moving
-    # the light off to y = 6); the tone-mapped image compresses them and the fit
-    # lands. Measured: 42 iterations, error 2e-5.
+def test_recover_material_and_light_position_in_display_space(quad):
+    # The quad's base colour, metallic and roughness factors and the position of
+    # one of its two point lights (placed 0.5 m off), together. In display space
+    # (AgX, sRGB) all seven land (measured: 75 iterations, largest error 2e-5).
+    # The other spaces fail from this start: in linear space the light alone
+    # runs off (to y = 6 m: the mismatched highlight is cheapest to dim by moving
+    # the light away) and in log space the joint fit stops with metallic and
+    # roughness 0.6 off; the tone curve compresses the highlights without
+    # flattening the diffuse gradient that places the light.
     scene, view, proj = quad
     vis = _visibility(scene, view, proj, (32, 32))
-    known = jnp.array([-0.5, 1.0, 0.8])
-    truth = {"position": jnp.array([0.4, 0.8, -0.3])}
-    target = render_light(truth, scene, view, proj, known, vis)
+    known = jnp.array(KNOWN_LIGHT)
+    truth = MATERIAL | {"position": jnp.array(LIGHT)}
+    target = render_lit(truth, scene, view, proj, known, vis)
+    start = {k: jnp.full_like(v, 0.5) for k, v in MATERIAL.items()}
+    start["position"] = jnp.array([0.1, 1.0, 0.0])
+    constraints = {k: "unit_interval" for k in MATERIAL} | {"position": "real"}
     stream = io.StringIO()
     result, history = inverse.fit_render(
-        render_light,
-        {"position": jnp.array([0.1, 1.0, 0.0])},
+        render_lit,
+        start,
         target,
         scene,
         view,
@@ -318,14 +296,17 @@ def test_recover_light_position_in_display_space(quad):
         vis,
         space="display",
         tonemapper="agx",
+        constraints=constraints,
+        max_iterations=400,
         tolerance=1e-6,
         progress=stream,
     )
     _check_recovered(result, truth)
-    lines = stream.getvalue().split("\r")
-    assert lines[-1].startswith(f"fit: iteration {int(result.iterations)}/200")
-    assert stream.getvalue().endswith("\n")
+    assert history.loss[-1] < 1e-6 * history.loss[0]
     assert len(history.loss) == int(result.iterations) + 1
+    lines = stream.getvalue().split("\r")
+    assert lines[-1].startswith(f"fit: iteration {int(result.iterations)}/400")
+    assert stream.getvalue().endswith("\n")
 
 
 def render_exposed(p, radiance):
@@ -337,12 +318,12 @@ def test_recover_exposure_from_a_tone_mapped_image(quad):
     # all that sees it (under AgX, whose curve is monotonic).
     scene, view, proj = quad
     vis = _visibility(scene, view, proj, (32, 32))
-    radiance = render_light(
-        {"position": jnp.array([0.4, 0.8, -0.3])},
+    radiance = render_lit(
+        MATERIAL | {"position": jnp.array(LIGHT)},
         scene,
         view,
         proj,
-        jnp.array([-0.5, 1.0, 0.8]),
+        jnp.array(KNOWN_LIGHT),
         vis,
     )
     truth = {"exposure": jnp.asarray(2.5)}

@@ -337,7 +337,8 @@ _SHARDED = textwrap.dedent(
 
     def draw(v, p, s, ls, m):
         return deferred.render_scene(s, v, p, resolution=RESOLUTION, lights=ls,
-                                     shadows=m, background=jnp.zeros(3)).radiance
+                                     shadows=m, background=jnp.zeros(3),
+                                     multiple_scattering="none").radiance
 
     shared = [scene, lights, maps]
     single = deferred.render_batch(draw, [views, projs], shared=shared)

@@ -11,6 +11,7 @@ same surface), so the difference converges to the derivative.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -18,10 +19,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from _gltf_scenes import write_textured_quad
-from test_render import RESOLUTION, cameras, sun, write_scene
+from test_render import RESOLUTION, H, R, cameras, sun, write_scene
 
 from jaxpbr import color, gltf, tonemap
-from jaxpbr.raster import deferred, look_at, perspective, transform_points
+from jaxpbr.raster import (
+    antialias_topology,
+    deferred,
+    look_at,
+    perspective,
+    transform_points,
+)
 from jaxpbr.raster.gbuffer import rasterize_scene
 
 # Central differences in float32 of an image sum: step 1e-2 of parameters of
@@ -51,15 +58,23 @@ def _image(scene, view, proj, lights):
     ).radiance
 
 
+@functools.cache
+def _value_and_grad(loss):
+    # One compiled program per loss serves every direction's derivative and
+    # differences: compilation dominates these tests (a new jit per direction
+    # tripled their time).
+    return jax.jit(jax.value_and_grad(loss))
+
+
 def _check(loss, x, direction):
     """d loss / dx along ``direction``: reverse mode against a central difference."""
-    value, grad = jax.jit(jax.value_and_grad(loss))(x)
+    value_and_grad = _value_and_grad(loss)
+    value, grad = value_and_grad(x)
     assert np.isfinite(value)
     assert all(np.all(np.isfinite(g)) for g in jax.tree.leaves(grad))
-    f = jax.jit(loss)
     step = jax.tree.map(lambda d: STEP * d, direction)
-    plus = f(jax.tree.map(jnp.add, x, step))
-    minus = f(jax.tree.map(jnp.subtract, x, step))
+    plus = value_and_grad(jax.tree.map(jnp.add, x, step))[0]
+    minus = value_and_grad(jax.tree.map(jnp.subtract, x, step))[0]
     fd = (plus - minus) / (2 * STEP)
     ad = sum(
         jnp.vdot(g, d)
@@ -112,6 +127,7 @@ def test_vertex_position_gradients_on_covered_pixels(setup):
     sphere = (jnp.arange(scene.positions.shape[0]) >= 4)[:, None]
     up = jnp.where(sphere, jnp.array([0.0, 1.0, 0.0]), 0.0)
 
+    @jax.jit
     def coverage(t):
         s = dataclasses.replace(scene, positions=scene.positions + t * up)
         clip = transform_points(proj @ view, s.positions)
@@ -180,11 +196,12 @@ def test_texel_and_camera_gradients(tmp_path):
     eye0 = jnp.array([0.3, 2.0, 2.0])
     step = jnp.array([1.0, 0.5, 0.0])
 
+    @jax.jit
     def coverage(eye):
         clip = transform_points(proj @ look_at(eye, jnp.zeros(3), up), scene.positions)
-        return np.asarray(rasterize_scene(clip, scene, resolution=(32, 32)).triangle_id)
+        return rasterize_scene(clip, scene, resolution=(32, 32)).triangle_id
 
-    ids = [coverage(eye0 + t * step) for t in (-STEP, 0.0, STEP)]
+    ids = [np.asarray(coverage(eye0 + t * step)) for t in (-STEP, 0.0, STEP)]
     weight = jnp.asarray((ids[0] >= 0) & (ids[1] >= 0) & (ids[2] >= 0), jnp.float32)
     assert weight.sum() > 100
 
@@ -219,3 +236,66 @@ def test_texel_and_camera_gradients(tmp_path):
         direction = jax.tree.map(jnp.zeros_like, x) | {name: d}
         ad = _check(loss, x, direction)
         assert abs(ad) > 1e-3, name
+
+
+def test_gradients_of_a_full_render_are_finite_at_the_edge_cases(setup):
+    # Everything at once, through rasterisation, G-buffer, shadow lookup, shading,
+    # IBL and antialiasing: roughness 0 and 1, a black and a white base colour, a
+    # point light on a vertex of the ground (at the shading point), a 1e6 lux sun,
+    # the ground seen edge-on (view 0: the eye 1 cm above it), the sphere crossing
+    # the near plane (view 1), and a sphere triangle collapsed to a point (zero
+    # area, zero normal). Every gradient must be finite.
+    scene, _, _ = setup
+    collapsed = scene.triangles[2]
+    positions = scene.positions.at[collapsed].set(scene.positions[collapsed[0]])
+    scene = dataclasses.replace(scene, positions=positions)
+    topology = antialias_topology(scene.triangles)
+    eyes = jnp.array([[1.9, 0.01, 1.9], [0.0, H, R + 0.3]])
+    targets = jnp.array([[-2.0, 0.01, -2.0], [0.0, H, 0.0]])
+    proj = perspective(math.radians(60.0), RESOLUTION[1] / RESOLUTION[0], 0.5, 20.0)
+    maps = deferred.shadow_maps(scene, sun(), resolution=64)
+    # The environment's own texels are differentiated (and checked against finite
+    # differences) above; here it is fixed, which halves the compile.
+    environment = deferred.prepare_environment(
+        jnp.ones((8, 16, 3)), prefilter_size=8, num_samples=8, irradiance="sh"
+    )
+
+    def loss(p):
+        m = dataclasses.replace(
+            scene.materials,
+            base_color_factor=scene.materials.base_color_factor.at[:, :3].set(
+                p["color"]
+            ),
+            roughness_factor=p["roughness"],
+        )
+        lamp = dataclasses.replace(
+            sun(), kind=jnp.array([1], jnp.int32), position=p["lamp"][None]
+        )
+        bright = dataclasses.replace(sun(), intensity=p["sun"])
+        lights = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), bright, lamp)
+        views = look_at(p["eyes"], targets, jnp.array([0.0, 1.0, 0.0]))
+        image = deferred.render_scene(
+            dataclasses.replace(scene, materials=m, positions=p["positions"]),
+            views,
+            jnp.broadcast_to(proj, views.shape),
+            resolution=RESOLUTION,
+            lights=lights,
+            shadows=jax.tree.map(lambda x: jnp.concatenate([x, x]), maps),
+            environment=environment,
+            topology=topology,
+        ).radiance
+        return jnp.sum(image)
+
+    x = {
+        "color": scene.materials.base_color_factor[:, :3].at[0].set(0.0).at[1].set(1.0),
+        "roughness": scene.materials.roughness_factor.at[0].set(0.0).at[1].set(1.0),
+        "lamp": positions[0],
+        "sun": jnp.array([1e6]),
+        "eyes": eyes,
+        "positions": positions,
+    }
+    value, grad = jax.jit(jax.value_and_grad(loss))(x)
+    assert np.isfinite(value)
+    for name, g in grad.items():
+        assert np.all(np.isfinite(g)), name
+    assert np.any(grad["positions"] != 0.0) and np.any(grad["eyes"] != 0.0)
