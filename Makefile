@@ -16,8 +16,12 @@ STAMP := $(VENV)/.installed
 PYTEST := $(BIN)/python -m pytest
 # Extra arguments for the pytest stages, e.g. `make unit PYTEST_ARGS='-k ggx -x'`.
 PYTEST_ARGS ?=
-# pytest-xdist workers for the CPU suite stages (auto: one per core).
+# pytest-xdist workers for the CPU suite stages (auto: one per core), and how tests
+# are handed to them: worksteal lets an idle worker take queued tests from a busy
+# one, so the stage does not end with one worker alone on a tail of long
+# (compile-bound) tests, as the default round-robin hand-out can.
 PYTEST_WORKERS ?= auto
+PYTEST_DIST ?= worksteal
 # The CPU suite runs on the CPU backend even on a machine with a GPU; the gpu-marked
 # tests then skip, and `make test-gpu` runs them on the default backend.
 # The test stages share JAX's persistent compilation cache (programs that took
@@ -64,10 +68,10 @@ types: $(STAMP) ## mypy on jaxpbr/ ([tool.mypy] in pyproject.toml).
 	$(BIN)/mypy
 
 unit: $(STAMP) ## The CPU test suite, slow tests included (no notebooks).
-	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) -m "not notebooks" $(PYTEST_ARGS)
+	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not notebooks" $(PYTEST_ARGS)
 
 test-fast: $(STAMP) ## The CPU test suite without slow tests, for the edit loop.
-	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) -m "not slow and not notebooks" $(PYTEST_ARGS)
+	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not slow and not notebooks" $(PYTEST_ARGS)
 
 # The lower end of the supported JAX range (pyproject.toml), in a venv of its own.
 JAX_MIN ?= 0.8.0
@@ -86,21 +90,21 @@ $(STAMP_MIN): pyproject.toml
 # 20-minute budget beside `make test`.
 test-jax-min: $(STAMP_MIN) ## Doctests and convention checks on the oldest supported JAX.
 	$(VENV_MIN)/bin/python -c 'import jax; assert jax.__version__ == "$(JAX_MIN)", jax.__version__'
-	$(CPU) JAX_NUMPY_RANK_PROMOTION=raise $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) \
+	$(CPU) JAX_NUMPY_RANK_PROMOTION=raise $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) \
 		--doctest-modules jaxpbr tests/test_conventions.py $(PYTEST_ARGS)
 
 test-jax-min-full: $(STAMP_MIN) ## The CPU test suite (no notebooks) on the oldest supported JAX.
 	$(VENV_MIN)/bin/python -c 'import jax; assert jax.__version__ == "$(JAX_MIN)", jax.__version__'
-	$(CPU) $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) -m "not notebooks" $(PYTEST_ARGS)
+	$(CPU) $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not notebooks" $(PYTEST_ARGS)
 
 test-gpu: $(STAMP) ## The gpu-marked tests on the default backend.
 	$(PYTEST) -m gpu $(PYTEST_ARGS)
 
 doctest: $(STAMP) ## The docstring examples of jaxpbr/.
-	$(CPU) JAX_NUMPY_RANK_PROMOTION=raise $(PYTEST) -n $(PYTEST_WORKERS) --doctest-modules jaxpbr $(PYTEST_ARGS)
+	$(CPU) JAX_NUMPY_RANK_PROMOTION=raise $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) --doctest-modules jaxpbr $(PYTEST_ARGS)
 
 notebooks: $(STAMP) ## Check and execute notebooks/ at small sizes.
-	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) -m notebooks tests/test_notebooks.py $(PYTEST_ARGS)
+	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m notebooks tests/test_notebooks.py $(PYTEST_ARGS)
 
 notebooks-sync: $(STAMP) ## Regenerate each notebooks/*.ipynb from its .py, outputs stripped.
 	$(BIN)/python tests/test_notebooks.py

@@ -11,6 +11,7 @@ from jaxpbr import exposure as exposure
 from jaxpbr import fit as fit
 from jaxpbr import gltf as gltf
 from jaxpbr import ibl as ibl
+from jaxpbr import inverse as inverse
 from jaxpbr import io as io
 from jaxpbr import ltc as ltc
 from jaxpbr import raster as raster
@@ -44,6 +45,7 @@ __all__ = [
     "fresnel_schlick",
     "gltf",
     "ibl",
+    "inverse",
     "io",
     "ltc",
     "ndf_ggx",
