@@ -142,13 +142,35 @@ def image_loss(
         0.0625
     """
     x, y = jnp.asarray(image), jnp.asarray(target)
-    if x.shape != y.shape:
+    _check_loss_args(x.shape, y.shape, space, tonemapper, mask, exposure)
+    k = jnp.asarray(exposure, x.dtype)
+    d = _to_space(x, space, k, tonemapper, tonemap_params) - _to_space(
+        y, space, k, tonemapper, tonemap_params
+    )
+    squared = jnp.sum(d * d, axis=-1)
+    if mask is None:
+        return jnp.mean(squared) / x.shape[-1]
+    w = jnp.broadcast_to(jnp.asarray(mask, x.dtype), squared.shape)
+    return jnp.sum(w * squared) / (x.shape[-1] * jnp.sum(w))
+
+
+def _check_loss_args(
+    image_shape: tuple[int, ...],
+    target_shape: tuple[int, ...],
+    space: str,
+    tonemapper: str,
+    mask: Any,
+    exposure: Any,
+) -> None:
+    """:func:`image_loss`'s argument checks (also run by :func:`fit_render`)."""
+    if image_shape != target_shape:
         raise ValueError(
-            f"image and target must have the same shape, got {x.shape} and {y.shape}"
+            f"image and target must have the same shape, got {image_shape} and "
+            f"{target_shape}"
         )
-    if x.ndim < 3:
+    if len(image_shape) < 3:
         raise ValueError(
-            f"image must be (*batch, height, width, channels), got shape {x.shape}"
+            f"image must be (*batch, height, width, channels), got shape {image_shape}"
         )
     if space not in IMAGE_SPACES:
         raise ValueError(f"space must be one of {IMAGE_SPACES}, got {space!r}")
@@ -157,30 +179,26 @@ def image_loss(
             f"unknown tonemapper {tonemapper!r}; valid names: "
             f"{sorted(tonemap.TONEMAPPERS)}"
         )
-    k = jnp.asarray(exposure, x.dtype)
     if is_concrete(exposure) and not (
         np.isfinite(exposure) and float(np.asarray(exposure)) > 0
     ):
         raise ValueError(f"exposure must be finite and > 0, got {exposure!r}")
-    d = _to_space(x, space, k, tonemapper, tonemap_params) - _to_space(
-        y, space, k, tonemapper, tonemap_params
-    )
-    squared = jnp.sum(d * d, axis=-1)
     if mask is None:
-        return jnp.mean(squared) / x.shape[-1]
-    w = jnp.asarray(mask, x.dtype)
+        return
+    pixels = tuple(image_shape[:-1])
     try:
-        w = jnp.broadcast_to(w, squared.shape)
+        broadcasts = np.broadcast_shapes(np.shape(mask), pixels) == pixels
     except ValueError:
+        broadcasts = False
+    if not broadcasts:
         raise ValueError(
-            f"mask must broadcast against the pixels {squared.shape}, got shape "
-            f"{w.shape}"
-        ) from None
+            f"mask must broadcast against the pixels {pixels}, got shape "
+            f"{np.shape(mask)}"
+        )
     if is_concrete(mask):
         m = np.asarray(mask)
         if np.any(m < 0) or not np.any(m > 0):
             raise ValueError("mask must be >= 0 with at least one positive weight")
-    return jnp.sum(w * squared) / (x.shape[-1] * jnp.sum(w))
 
 
 def silhouette(
@@ -398,16 +416,8 @@ def fit_render(
         [0.2, 0.4, 0.8]
     """
     x = jnp.asarray(target)
-    # The loss's checks on the target's space, mask and exposure, before tracing.
-    image_loss(
-        x,
-        x,
-        space=space,
-        mask=mask,
-        exposure=exposure,
-        tonemapper=tonemapper,
-        tonemap_params=tonemap_params,
-    )
+    # The loss's checks of the space, mask and exposure, before tracing.
+    _check_loss_args(x.shape, x.shape, space, tonemapper, mask, exposure)
     callback = None
     if progress:
         stream = sys.stderr if progress is True else progress
