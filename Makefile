@@ -36,7 +36,7 @@ LINT_PATHS := $(wildcard jaxpbr tests benchmarks notebooks)
 SITE_DIR ?= site
 BENCHMARKS ?= $(wildcard benchmarks/bench_*.py)
 
-.PHONY: help venv demo test test-fast test-jax-min test-jax-min-full test-gpu lint format types unit doctest \
+.PHONY: help venv demo test suite test-fast test-jax-min test-jax-min-full test-gpu lint format types unit doctest \
 	notebooks notebooks-sync docs bench clean distclean
 
 help: ## List the targets.
@@ -54,7 +54,7 @@ demo: $(STAMP) ## Render the bundled glTF scene (IBL, shadowed sun and spot) and
 	$(BIN)/python -m jaxpbr render --size 1280x720 -o out/demo_scene.png
 	$(BIN)/python -m jaxpbr.demo --output out/spheres.png
 
-test: lint types unit doctest notebooks docs ## Everything CI runs, in this order.
+test: lint types suite docs ## Everything CI runs, in this order.
 
 lint: $(STAMP) ## ruff check and ruff format --check.
 	$(BIN)/ruff check $(LINT_PATHS)
@@ -69,6 +69,12 @@ types: $(STAMP) ## mypy on jaxpbr/ ([tool.mypy] in pyproject.toml).
 
 unit: $(STAMP) ## The CPU test suite, slow tests included (no notebooks).
 	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not notebooks" $(PYTEST_ARGS)
+
+# The three pytest stages in one session: one start-up and collection instead of
+# three, and no stage ends with one worker alone on its last long test while the
+# other idles (tests/conftest.py also hands out the longest modules first).
+suite: $(STAMP) ## unit, doctest and notebooks in one pytest session (what `make test` runs).
+	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) --doctest-modules jaxpbr tests $(PYTEST_ARGS)
 
 test-fast: $(STAMP) ## The CPU test suite without slow tests, for the edit loop.
 	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not slow and not notebooks" $(PYTEST_ARGS)

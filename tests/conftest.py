@@ -67,10 +67,48 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
     ]
 
 
+# Test modules by their total run time in the unit stage, longest first (from
+# `--durations` on the 2-core CI machine, session 6). Handing the longest modules
+# out first is the longest-processing-time rule for two workers: what is left at
+# the end, when one worker may idle, is short tests and doctests. Only the order
+# changes; a module missing here runs after these, in collection order.
+_LONG_MODULES = (
+    "tests/test_notebooks.py",
+    "tests/test_inverse.py",
+    "tests/raster/test_render_gradients.py",
+    "tests/test_brdf_model.py",
+    "tests/test_ibl_tables.py",
+    "tests/test_demo.py",
+    "tests/test_ibl_reference.py",
+    "tests/raster/test_render.py",
+    "tests/test_ltc.py",
+    "tests/test_ltc_texture.py",
+    "tests/test_cli.py",
+    "tests/test_sampling_material.py",
+    "tests/test_sampling.py",
+    "tests/test_gltf.py",
+    "tests/test_texture.py",
+    "tests/test_ibl_lighting.py",
+    "tests/raster/test_antialias.py",
+)
+
+
+def _module_rank(item: pytest.Item) -> int:
+    path = item.path.as_posix()
+    for rank, module in enumerate(_LONG_MODULES):
+        if path.endswith(module):
+            return rank
+    # Doctests (jaxpbr/) last: many short items fill the end of the run.
+    return len(_LONG_MODULES) + (1 if "/jaxpbr/" in path else 0)
+
+
 def pytest_collection_modifyitems(
     config: pytest.Config, items: list[pytest.Item]
 ) -> None:
     del config
+    # A stable sort: each module's tests stay together and in order, so module
+    # fixtures are set up once per worker, as before.
+    items.sort(key=_module_rank)
     if _has_gpu():
         return
     skip_gpu = pytest.mark.skip(reason="needs a GPU backend; JAX has none here")
