@@ -161,8 +161,25 @@ lobe are within the bound: :math:`\int_P t \ge 0.1` at ``n.v >= 0.8`` or
 mean Fresnel applied to every light) adds its own error where a light's
 half-vectors are far from the peak's (median 4 %, max 7.3x over the 180 lights).
 
-Not included: textured lights, sphere and disk lights, line lights (see
-:func:`shade_area_light`).
+**Disk and sphere lights** (:class:`DiskLight`, :class:`SphereLight`). A linear
+map sends a disk (an ellipse) to an ellipse, so the LTC integral over a disk is
+the clamped cosine's integral over an elliptic cone: exact in closed form above
+the horizon (the cone's vector form factor, Heitz and Hill 2017), and clipped
+at the horizon by polygons on the two arcs of the cone's boundary
+(:func:`ellipse_integral`; relative error median 2e-5, max 1.3e-3 on random
+ellipses, against 180 % for Heitz and Hill's sphere-cap clipping). A sphere
+subtends a circular cone, the same directions as the disk where the cone
+touches it, so a sphere *is* that disk (no approximation beyond the disk's).
+Against Monte Carlo the error of disks and spheres is the LTC fit's, as for
+quads (``tests/test_ltc_disk.py``: median 4.5 % and 5.1 %).
+
+**Textured lights** (:func:`shade_textured_area_light`, Heitz et al. 2016,
+section 5.5): the polygon integral times a prefiltered texture
+(:func:`prefilter_light_texture`), fetched where the transformed lobe's vector
+form factor meets the light, at a blur level from the lobe's footprint; the
+derivation and measured errors are in :mod:`jaxpbr._ltc_texture`.
+
+Not included: line (tube) lights.
 """
 
 from __future__ import annotations
@@ -182,15 +199,21 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, DTypeLike, Float, PRNGKeyArray
 
 from jaxpbr import brdf, fit, ibl, io, sampling
-from jaxpbr._math import cross, dot, is_concrete, safe_normalize, safe_sqrt
+from jaxpbr._math import cross, dot, is_concrete, safe_div, safe_normalize, safe_sqrt
 
 __all__ = [
     "DEFAULT_LOSS",
     "DEFAULT_SIZE",
+    "LIGHT_TYPES",
     "LOSSES",
     "AreaLight",
+    "DiskLight",
     "LTCTable",
+    "LightTexture",
+    "SphereLight",
     "area_light_reference",
+    "disk_light",
+    "ellipse_integral",
     "fit_ltc_cells",
     "fit_ltc_table",
     "fit_summary",
@@ -199,11 +222,15 @@ __all__ = [
     "ltc_density",
     "ltc_matrix",
     "polygon_integral",
+    "prefilter_light_texture",
     "quad_light",
     "save_ltc",
     "shade_area_light",
+    "shade_textured_area_light",
     "shipped_table",
     "specular_lobe_cosine",
+    "sphere_light",
+    "textured_area_light_reference",
 ]
 
 # --------------------------------------------------------------------------------
@@ -294,8 +321,9 @@ def ltc_matrix(
 def _apply(minv: Array, p: Array) -> Array:
     # M^-1 p for the sparse stored form, broadcasting minv (*b, 4) over p (*b, 3).
     a, b, c, d = (minv[..., i] for i in range(4))
+    x = a * p[..., 0] + b * p[..., 2]
     return jnp.stack(
-        [a * p[..., 0] + b * p[..., 2], p[..., 1], c * p[..., 0] + d * p[..., 2]],
+        [x, jnp.broadcast_to(p[..., 1], x.shape), c * p[..., 0] + d * p[..., 2]],
         axis=-1,
     )
 
@@ -1028,11 +1056,12 @@ def lookup_ltc(
 # --------------------------------------------------------------------------------
 
 
-def _edge(a: Array, b: Array) -> Array:
-    """``theta (a x b)_z / |a x b|`` for the great arc from ``a`` to ``b``.
+def _edge_vector(a: Array, b: Array) -> Array:
+    """``theta (a x b) / |a x b|`` for the great arc from ``a`` to ``b``.
 
     Scale-invariant in ``a`` and ``b``; unit vectors keep the Taylor threshold
-    meaningful.
+    meaningful. Summed over a closed polygon it is ``2 pi`` times the (negated,
+    for a front face) vector form factor; its ``z`` is :func:`_edge`.
     """
     a = safe_normalize(a)
     b = safe_normalize(b)
@@ -1047,11 +1076,16 @@ def _edge(a: Array, b: Array) -> Array:
     c_safe = jnp.where(c > 0, c, jnp.ones_like(c))
     small = jnp.where(c > 0, 1.0 / c_safe, math.pi / math.sqrt(_TINY_SIN2))
     ratio = jnp.where(ok, jnp.arctan2(s, c) / s, small)
-    return ratio * axb[..., 2]
+    return ratio[..., None] * axb
 
 
-def _clipped_edge_sum(p: Array) -> Array:
-    """Sum of ``_edge`` over the polygon ``p`` (*b, n, 3) clipped to ``z >= 0``."""
+def _edge(a: Array, b: Array) -> Array:
+    """``theta (a x b)_z / |a x b|``: the ``z`` of :func:`_edge_vector`."""
+    return _edge_vector(a, b)[..., 2]
+
+
+def _clipped_vector_sum(p: Array) -> Array:
+    """Sum of ``_edge_vector`` over the polygon ``p`` (*b, n, 3) clipped to z >= 0."""
     q = jnp.roll(p, -1, axis=-2)
     zp, zq = p[..., 2], q[..., 2]
     up_p, up_q = zp >= 0, zq >= 0
@@ -1062,19 +1096,24 @@ def _clipped_edge_sum(p: Array) -> Array:
     x = p + t[..., None] * (q - p)
     # The horizon point has z = 0 exactly (the interpolation leaves rounding).
     x = jnp.concatenate([x[..., :2], jnp.zeros_like(x[..., 2:])], axis=-1)
-    start = jnp.where((up_p & ~up_q)[..., None] | up_p[..., None], p, x)
+    start = jnp.where(up_p[..., None], p, x)
     end = jnp.where(up_q[..., None], q, x)
-    keep = up_p | up_q
-    edges = jnp.where(keep, _edge(start, end), 0.0)
+    keep = (up_p | up_q)[..., None]
+    edges = jnp.where(keep, _edge_vector(start, end), 0.0)
     # Closing edge along the horizon, from where the polygon leaves (x_out) to
     # where it re-enters (x_in); a convex polygon has at most one of each.
     leaving = (up_p & ~up_q)[..., None]
     entering = (~up_p & up_q)[..., None]
     x_out = jnp.sum(jnp.where(leaving, x, 0.0), axis=-2)
     x_in = jnp.sum(jnp.where(entering, x, 0.0), axis=-2)
-    has = jnp.any(crossing, axis=-1)
-    closing = jnp.where(has, _edge(x_out, x_in), 0.0)
-    return jnp.sum(edges, axis=-1) + closing
+    has = jnp.any(crossing, axis=-1)[..., None]
+    closing = jnp.where(has, _edge_vector(x_out, x_in), 0.0)
+    return jnp.sum(edges, axis=-2) + closing
+
+
+def _clipped_edge_sum(p: Array) -> Array:
+    """Sum of ``_edge`` over the polygon ``p`` clipped to ``z >= 0``."""
+    return _clipped_vector_sum(p)[..., 2]
 
 
 def polygon_integral(
@@ -1134,6 +1173,319 @@ def polygon_integral(
     signed = -_clipped_edge_sum(p) / (2.0 * math.pi)
     two = jnp.asarray(double_sided)
     return jnp.where(two, jnp.abs(signed), jnp.maximum(signed, 0.0))
+
+
+# --------------------------------------------------------------------------------
+# Ellipse integrals (disk and sphere lights)
+# --------------------------------------------------------------------------------
+
+# Newton steps (safeguarded by bisection) for the cone's negative eigenvalue;
+# from the Rayleigh-quotient start the iteration converges in <= 6 steps for the
+# cones of the tests (float64), the rest are a margin for extreme bracket widths.
+_CONE_ROOT_STEPS = 24
+
+# Smallest |det(U', V', C')| / (|U'| |V'| |C'|) (the sine of the angle between the
+# light's plane and the direction to it, about) for which a disk is not edge-on:
+# below it the cone is flat and its form factor (< 1e-6 of the light's) is 0.
+_TINY_EDGE_ON = 1e-6
+
+# Segments of each arc polygon of _ellipse_integral (plus a polygon of every
+# other vertex, for Richardson extrapolation). Over the 27 random ellipses
+# crossing the horizon of tests/test_ltc_disk.py (float64), the relative error
+# was median 3e-4 / max 6e-3 with 8 segments, 2e-5 / 1.3e-3 with 16 and 3e-6 /
+# 1.1e-4 with 24.
+_ARC_SEGMENTS = 16
+
+# |cos| of the crossing angle beyond which an arc is taken as empty or full.
+_ARC_FULL = 1.0 - 1e-9
+
+
+@jax.custom_jvp
+def _cone_root(t: Array, s: Array, d: Array, lo: Array, hi: Array) -> Array:
+    """The positive root ``mu`` of ``q(mu) = mu^3 + t mu^2 + s mu + d`` in [lo, hi].
+
+    ``q`` is negative on ``(0, mu)`` and positive beyond (one positive root), so
+    Newton's steps are kept inside the bracket, which shrinks by the sign of ``q``
+    at every step (bisection where a step leaves it).
+    """
+
+    def step(state: tuple[Array, Array, Array], _: None) -> tuple[Any, None]:
+        x, a, b = state
+        q = ((x + t) * x + s) * x + d
+        a = jnp.where(q < 0, x, a)
+        b = jnp.where(q < 0, b, x)
+        dq = (3.0 * x + 2.0 * t) * x + s
+        newton = x - q / jnp.where(dq > 0, dq, jnp.ones_like(dq))
+        # Non-strict: at convergence the step lands on the bracket's end (x).
+        inside = (dq > 0) & (newton >= a) & (newton <= b)
+        return (jnp.where(inside, newton, 0.5 * (a + b)), a, b), None
+
+    (x, _, _), _ = jax.lax.scan(step, (lo, lo, hi), None, length=_CONE_ROOT_STEPS)
+    return x
+
+
+@_cone_root.defjvp
+def _cone_root_jvp(
+    primals: tuple[Array, ...], tangents: tuple[Array, ...]
+) -> tuple[Array, Array]:
+    # Implicit differentiation of q(mu; t, s, d) = 0 at a simple root (q' > 0):
+    # dmu = -(mu^2 dt + mu ds + dd) / q'(mu). The bracket gets no gradient.
+    t, s, d, lo, hi = primals
+    dt, ds, dd, _, _ = tangents
+    mu = _cone_root(t, s, d, lo, hi)
+    dq = (3.0 * mu + 2.0 * t) * mu + s
+    safe = jnp.where(dq > 0, dq, jnp.ones_like(dq))
+    return mu, -(mu * mu * dt + mu * ds + dd) / safe
+
+
+def _cone_form_factor(c: Array, u: Array, w: Array) -> tuple[Array, ...]:
+    """Vector form factor of the cone over the ellipse ``c + u cos t + w sin t``.
+
+    Returns ``(|F|, e, u_c, w_c, ok)``: the length of the (unclipped) vector form
+    factor, the cone's unit axis ``e`` (towards ``c``), semi-diameters of the
+    canonical ellipse ``e + u_c cos t + w_c sin t`` (the same cone, centred on
+    its axis) and whether the ellipse is not edge-on. Derivation:
+    :func:`ellipse_integral`.
+    """
+    # The cone and its form factor are invariant to a common scale of (c, u, w).
+    scale = jnp.sqrt(dot(c, c) + dot(u, u) + dot(w, w))
+    inv = 1.0 / jnp.where(scale > 0, scale, jnp.ones_like(scale))[..., None]
+    c, u, w = c * inv, u * inv, w * inv
+    r1, r2, r3 = cross(w, c), cross(c, u), cross(u, w)
+    det = dot(c, r3)
+    size = jnp.sqrt(dot(u, u) * dot(w, w) * dot(c, c))
+    ok = jnp.abs(det) > _TINY_EDGE_ON * size
+    # Q = r1 r1^T + r2 r2^T - r3 r3^T, whose quadratic form is <= 0 on the cone.
+    outer = [r1[..., :, None] * r1[..., None, :], r2[..., :, None] * r2[..., None, :]]
+    q = outer[0] + outer[1] - r3[..., :, None] * r3[..., None, :]
+    tr = q[..., 0, 0] + q[..., 1, 1] + q[..., 2, 2]
+    minors = (
+        q[..., 0, 0] * q[..., 1, 1]
+        - q[..., 0, 1] ** 2
+        + q[..., 0, 0] * q[..., 2, 2]
+        - q[..., 0, 2] ** 2
+        + q[..., 1, 1] * q[..., 2, 2]
+        - q[..., 1, 2] ** 2
+    )
+    # det Q = -det(r1, r2, r3)^2 = -det(u, w, c)^4 (r_i are the rows of adj B).
+    d = -((det**2) ** 2)
+    # Eigenvalues of Q: l1, l2 > 0 > -mu; mu is the positive root of
+    # q(x) = -charpoly(-x) = x^3 + tr x^2 + minors x - det Q. Bracket: the
+    # Rayleigh quotient at c, -det^2 / |c|^2, is >= -mu; |Q|_F >= mu.
+    safe_c2 = jnp.where(ok, dot(c, c), jnp.ones_like(det))
+    lo = jnp.where(ok, det**2 / safe_c2, jnp.zeros_like(det))
+    hi = jnp.sqrt(jnp.sum(q * q, axis=(-2, -1))) + lo
+    safe = [jnp.where(ok, a, b) for a, b in ((tr, 1.0), (minors, 1.0), (d, -1.0))]
+    mu = _cone_root(*safe, jnp.where(ok, lo, 0.5), jnp.where(ok, hi, 2.0))
+    dq = (3.0 * mu + 2.0 * safe[0]) * mu + safe[1]  # (l1 + mu)(l2 + mu) > 0
+    length = jnp.where(ok, mu / jnp.sqrt(jnp.where(ok, dq, 1.0)), 0.0)
+    # The axis spans the kernel of Q + mu I: adj(Q + mu I) = (l1+mu)(l2+mu) e e^T,
+    # and adj(Q + mu I) c = (l1+mu)(l2+mu) (e.c) e points to c's side (e.c > 0
+    # for every direction inside the cone).
+    eye = jnp.eye(3, dtype=q.dtype)[(None,) * mu.ndim]
+    a = q + mu[..., None, None] * eye
+    rows = [a[..., i, :] for i in range(3)]
+    axis = (
+        cross(rows[1], rows[2]) * c[..., 0:1]
+        + cross(rows[2], rows[0]) * c[..., 1:2]
+        + cross(rows[0], rows[1]) * c[..., 2:3]
+    )
+    axis = safe_normalize(axis)
+    # Canonical semi-diameters: on the plane e + x1 f1 + x2 f2 tangent to the
+    # unit sphere at the axis, l^T Q l = 0 reads x^T G x = mu (G_ij = f_i^T Q f_j,
+    # as Q e = -mu e), so x = sqrt(mu) G^(-1/2) (cos t, sin t). G^(1/2) of a 2 x 2
+    # positive definite matrix is (G + sqrt(det G) I) / sqrt(tr G + 2 sqrt(det G))
+    # (no eigenvectors: smooth where G is a multiple of I, a circular cone).
+    # An edge-on ellipse (not ok) gets the circular cone of the z axis instead,
+    # so that nothing below is evaluated at a singular point (its result is
+    # discarded).
+    flip = jnp.asarray([1.0, 1.0, -1.0], q.dtype)
+    q = jnp.where(ok[..., None, None], q, jnp.diag(flip)[(None,) * mu.ndim])
+    axis = jnp.where(ok[..., None], axis, jnp.asarray([0.0, 0.0, 1.0], q.dtype))
+    mu = jnp.where(ok, mu, 1.0)
+    f1, f2 = sampling.orthonormal_basis(axis)
+    qf1, qf2 = (
+        jnp.einsum("...ij,...j->...i", q, f1),
+        jnp.einsum("...ij,...j->...i", q, f2),
+    )
+    g11, g12, g22 = dot(f1, qf1), dot(f1, qf2), dot(f2, qf2)
+    root_det = jnp.sqrt(jnp.maximum(g11 * g22 - g12 * g12, 0.0))
+    norm = jnp.sqrt(jnp.maximum(g11 + g22 + 2.0 * root_det, 0.0))
+    s11, s12, s22 = g11 + root_det, g12, g22 + root_det
+    det_s = s11 * s22 - s12 * s12
+    k = jnp.where(ok, jnp.sqrt(mu) * norm / jnp.where(det_s > 0, det_s, 1.0), 0.0)
+    # S^-1 = adj(S) / det S with S = G^(1/2) unnormalised by 1 / norm.
+    h11, h12, h22 = k * s22, -k * s12, k * s11
+    u_c = h11[..., None] * f1 + h12[..., None] * f2
+    w_c = h12[..., None] * f1 + h22[..., None] * f2
+    return length, axis, u_c, w_c, ok
+
+
+def ellipse_integral(
+    minv: Float[ArrayLike, "*#batch 4"],
+    centre: Float[ArrayLike, "*#batch 3"],
+    axis_u: Float[ArrayLike, "*#batch 3"],
+    axis_v: Float[ArrayLike, "*#batch 3"],
+    *,
+    double_sided: Bool[ArrayLike, "*#batch"] | bool = False,
+) -> Float[Array, "*batch"]:
+    r"""Integral of the LTC over an elliptical disk (Heitz and Hill 2017).
+
+    The disk is :math:`\{c + a\,u + b\,w : a^2 + b^2 \le 1\}` (``u``, ``w``
+    conjugate semi-diameters: perpendicular semi-axes, or any two of a
+    parallelogram's inscribed ellipse), emitting towards :math:`u \times w`.
+
+    **Exact part.** :math:`M^{-1}` maps the disk to another ellipse :math:`(c',
+    u', w') = M^{-1}(c, u, w)` (linear maps keep ellipses), and the integral of
+    :math:`D` to the integral of the clamped cosine over the cone of
+    directions through it. With the rows :math:`r_1 = w' \times c'`,
+    :math:`r_2 = c' \times u'`, :math:`r_3 = u' \times w'` of
+    :math:`\operatorname{adj}(u'\,w'\,c')`, a direction ``l`` is in the cone iff
+    :math:`l^\top Q\,l \le 0` (on the side of ``c'``), :math:`Q = r_1 r_1^\top +
+    r_2 r_2^\top - r_3 r_3^\top`. ``Q`` has two positive eigenvalues
+    :math:`\lambda_1, \lambda_2` and one negative, :math:`-\mu`, whose
+    eigenvector ``e`` is the cone's axis; in that frame the cone is
+    :math:`x^2/L_1^2 + y^2/L_2^2 \le z^2` with :math:`L_i^2 = \mu / \lambda_i`,
+    and Lambert's boundary integral :math:`\frac{1}{2\pi}\oint \frac{p \times
+    dp}{|p|^2}` over :math:`p = (L_1 \cos t, L_2 \sin t, 1)` gives its vector
+    form factor :math:`F = e\,L_1 L_2 / \sqrt{(1 + L_1^2)(1 + L_2^2)} = e\,\mu /
+    \sqrt{(\lambda_1 + \mu)(\lambda_2 + \mu)}`. Only ``mu`` is needed: it is the
+    positive root of :math:`x^3 + \operatorname{tr}Q\,x^2 + m\,x - \det Q` (``m``
+    the sum of the principal 2x2 minors), a simple root found by safeguarded
+    Newton steps and differentiated implicitly, so circular cones (where
+    :math:`\lambda_1 = \lambda_2` and an eigen-decomposition's gradient is
+    infinite) are not special. The axis is :math:`\operatorname{adj}(Q + \mu
+    I)\,c'` normalised. For a cone above the horizon the integral is
+    :math:`F_z`, exactly.
+
+    **Horizon clipping.** Heitz and Hill clip a cone crossing the horizon as
+    the spherical cap of the same vector form factor, tabulated; that is exact
+    for circular cones only and was off by up to 180 % on random elongated
+    ellipses. Here the cone is split by the horizon and each part integrated
+    as a polygon: in the canonical parametrisation :math:`e + u_c \cos t + w_c
+    \sin t` of the same cone (on the plane tangent to the unit sphere at the
+    axis, where the ellipse is :math:`x^\top G x = \mu`, :math:`G_{ij} =
+    f_i^\top Q f_j`, so :math:`(u_c\ w_c) = \sqrt\mu\,G^{-1/2}` in a frame
+    :math:`f_1, f_2` of that plane; the 2x2 square root in closed form), the
+    horizon cuts the boundary where :math:`e_z + r\cos(t - \varphi) = 0`, and
+    the parts above (``A``) and below (``B``) are the polygons through
+    :data:`_ARC_SEGMENTS` equal steps of their arcs, closed along the horizon,
+    Richardson-extrapolated with every other vertex (the :math:`O(h^2)` error of
+    an inscribed polygon). Then, with :math:`A = F_z + B` exactly,
+
+    .. math:: I = \lambda\,(F_z + B) + (1 - \lambda)\,A, \qquad \lambda =
+       \frac{A}{A + B},
+
+    each estimate weighted by the share of the other part, so the error is at
+    most twice the polygons' relative error times :math:`\min(A, B)`: exact
+    above the horizon (:math:`B = 0`), zero below it, and never the small
+    difference of two large terms. Measured against a float64 area quadrature
+    on 27 random ellipses crossing the horizon: median relative error 2e-5,
+    max 1.3e-3. ``I`` is continuous in every input.
+
+    Args:
+        minv: ``(a, b, c, d)`` of :math:`M^{-1}`.
+        centre: Centre of the disk **relative to the shading point**, local frame.
+        axis_u: First semi-diameter (local frame).
+        axis_v: Second semi-diameter; the emitting side is :math:`u \times w`.
+        double_sided: Whether the back face emits too.
+
+    Returns:
+        :math:`I \in [0, 1]`.
+
+    Gradient contract:
+        Differentiable in all inputs, finite everywhere (zero for a disk
+        edge-on, below the horizon or seen from behind if single-sided).
+
+    References:
+        Heitz, Hill. "Real-Time Line- and Disk-Light Shading with Linearly
+        Transformed Cosines". SIGGRAPH 2017 course "Physically Based Shading in
+        Theory and Practice".
+
+    Examples:
+        >>> identity = jnp.array([1.0, 0.0, 0.0, 1.0])
+        >>> # A disk of radius 1 at height 1 facing down: sin^2(45 deg) = 1/2.
+        >>> i = ellipse_integral(identity, jnp.array([0.0, 0.0, 1.0]),
+        ...                      jnp.array([0.0, 1.0, 0.0]), jnp.array([1.0, 0.0, 0.0]))
+        >>> round(float(i), 6)
+        0.5
+    """
+    m, c, u, w = (jnp.asarray(a) for a in (minv, centre, axis_u, axis_v))
+    for name, a in (("centre", c), ("axis_u", u), ("axis_v", w)):
+        if a.shape[-1:] != (3,):
+            raise ValueError(f"{name} must have shape (..., 3), got {a.shape}")
+    if m.shape[-1:] != (4,):
+        raise ValueError(f"minv must have shape (..., 4), got {m.shape}")
+    return _ellipse_integral(m, c, u, w, jnp.asarray(double_sided))
+
+
+def _arc_edge_sums(c: Array, u: Array, w: Array, arcs: Array) -> Array:
+    """Edge sums of the polygons through c + u cos t + w sin t over ``arcs``.
+
+    ``arcs`` is ``(*batch, k, 2)``: ``(t0, t1)`` per arc. Each polygon takes
+    ``_ARC_SEGMENTS`` equal steps in ``t``, closed by the edge from the last point
+    to the first, and is Richardson-extrapolated with the polygon of every other
+    vertex (the inscribed polygon's error is O(h^2) in the step). All edges of
+    all polygons go through one :func:`_edge` call (one small program to
+    compile, not four).
+    """
+    m = _ARC_SEGMENTS
+    steps = jnp.asarray(np.linspace(0.0, 1.0, m + 1), c.dtype)
+    t0, t1 = arcs[..., 0:1], arcs[..., 1:2]
+    t = t0 + (t1 - t0) * steps[(None,) * (arcs.ndim - 1)]  # (*batch, k, m + 1)
+    p = (
+        c[..., None, None, :]
+        + jnp.cos(t)[..., None] * u[..., None, None, :]
+        + jnp.sin(t)[..., None] * w[..., None, None, :]
+    )
+    fine, coarse = p, p[..., ::2, :]
+    starts = jnp.concatenate([fine, coarse], axis=-2)
+    ends = jnp.concatenate(
+        [jnp.roll(fine, -1, axis=-2), jnp.roll(coarse, -1, axis=-2)], axis=-2
+    )
+    e = _edge(starts, ends)
+    fine_sum = jnp.sum(e[..., : m + 1], axis=-1)
+    coarse_sum = jnp.sum(e[..., m + 1 :], axis=-1)
+    return (4.0 * fine_sum - coarse_sum) / 3.0
+
+
+def _ellipse_integral(m: Array, c: Array, u: Array, w: Array, two: Array) -> Array:
+    cp, up, wp = _apply(m, c), _apply(m, u), _apply(m, w)
+    length, axis, u_c, w_c, ok = _cone_form_factor(cp, up, wp)
+    f_z = length * axis[..., 2]
+    # det M^-1 > 0 keeps orientation: the point is in front iff c'.(u' x w') < 0.
+    front = dot(cp, cross(up, wp)) < 0
+    # The canonical ellipse crosses the horizon where z(t) = e_z + r cos(t - phi)
+    # is zero; above it for |t - phi| < beta.
+    uz, wz = u_c[..., 2], w_c[..., 2]
+    r2 = uz * uz + wz * wz
+    tilted = r2 > 0
+    r = jnp.sqrt(jnp.where(tilted, r2, 1.0))
+    phi = jnp.arctan2(jnp.where(tilted, wz, 0.0), jnp.where(tilted, uz, 1.0))
+    x = -axis[..., 2] / r
+    crossing = tilted & (jnp.abs(x) < _ARC_FULL)
+    beta = jnp.where(
+        crossing,
+        jnp.arccos(jnp.where(crossing, x, 0.0)),
+        jnp.where(axis[..., 2] >= 0, math.pi, 0.0),
+    )
+    # Both arcs' |cos|-weighted form factors (the edge sums' sign depends only on
+    # the turning direction of (u_c, w_c), hence the absolute values).
+    arcs = jnp.stack(
+        [
+            jnp.stack([phi - beta, phi + beta], axis=-1),
+            jnp.stack([phi + beta, phi + 2.0 * math.pi - beta], axis=-1),
+        ],
+        axis=-2,
+    )
+    sums = jnp.abs(_arc_edge_sums(axis, u_c, w_c, arcs)) / (2.0 * math.pi)
+    above, below = sums[..., 0], sums[..., 1]
+    # above = F_z + below exactly; blend it with the direct estimate, weighting
+    # each by the share of the other part (module docstring).
+    share = safe_div(above, above + below)
+    value = share * (f_z + below) + (1.0 - share) * above
+    value = jnp.where(ok, jnp.maximum(value, 0.0), 0.0)
+    return jnp.where(front | two, value, jnp.zeros_like(value))
 
 
 # --------------------------------------------------------------------------------
@@ -1240,6 +1592,164 @@ def quad_light(
     )
 
 
+def _register_light(cls: type, fields: tuple[str, ...]) -> None:
+    def flatten(x: Any) -> tuple[list[Any], None]:
+        return [getattr(x, n) for n in fields], None
+
+    def flatten_with_keys(x: Any) -> tuple[list[tuple[Any, Any]], None]:
+        return [(jax.tree_util.GetAttrKey(n), getattr(x, n)) for n in fields], None
+
+    def unflatten(meta: None, children: Any) -> Any:
+        del meta
+        obj: Any = object.__new__(cls)
+        for name, value in zip(fields, children, strict=True):
+            object.__setattr__(obj, name, value)
+        return obj
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+
+
+@dataclasses.dataclass(frozen=True)
+class DiskLight:
+    r"""An elliptical disk light (a pytree of arrays; no static fields).
+
+    The disk is :math:`\{c + a\,u + b\,w : a^2 + b^2 \le 1\}`; a circle of radius
+    ``r`` has perpendicular ``u``, ``w`` of length ``r`` (:func:`disk_light`).
+
+    Attributes:
+        centre: World-space centre ``c``.
+        axis_u: First semi-diameter ``u``.
+        axis_v: Second semi-diameter ``w``; the emitting face's normal is
+            :math:`u \times w`.
+        radiance: Emitted radiance, linear RGB, uniform over the disk.
+        double_sided: Whether the back face emits too (per light).
+    """
+
+    centre: Float[Array, "*batch 3"]
+    axis_u: Float[Array, "*batch 3"]
+    axis_v: Float[Array, "*batch 3"]
+    radiance: Float[Array, "*batch 3"]
+    double_sided: Bool[Array, "*batch"]
+
+    def __post_init__(self) -> None:
+        """Checks the shapes (concrete inputs only)."""
+        for name in ("centre", "axis_u", "axis_v", "radiance"):
+            shape = jnp.shape(getattr(self, name))
+            if shape[-1:] != (3,):
+                raise ValueError(f"{name} must have shape (..., 3), got {shape}")
+
+
+_register_light(DiskLight, ("centre", "axis_u", "axis_v", "radiance", "double_sided"))
+
+
+@dataclasses.dataclass(frozen=True)
+class SphereLight:
+    """A spherical light (a pytree of arrays; no static fields).
+
+    Attributes:
+        centre: World-space centre.
+        radius: Radius, ``> 0``, in the scene's length unit.
+        radiance: Emitted radiance, linear RGB, uniform over the sphere.
+    """
+
+    centre: Float[Array, "*batch 3"]
+    radius: Float[Array, "*batch"]
+    radiance: Float[Array, "*batch 3"]
+
+    def __post_init__(self) -> None:
+        """Checks the shapes and, for concrete inputs, that the radius is > 0."""
+        for name in ("centre", "radiance"):
+            shape = jnp.shape(getattr(self, name))
+            if shape[-1:] != (3,):
+                raise ValueError(f"{name} must have shape (..., 3), got {shape}")
+        if is_concrete(self.radius) and not bool(jnp.all(jnp.asarray(self.radius) > 0)):
+            raise ValueError("radius must be > 0 for every sphere light")
+
+
+_register_light(SphereLight, ("centre", "radius", "radiance"))
+
+#: The light types :func:`shade_area_light` and :func:`area_light_reference` take.
+LIGHT_TYPES = (AreaLight, DiskLight, SphereLight)
+
+
+def disk_light(
+    centre: Float[ArrayLike, "*#batch 3"],
+    normal: Float[ArrayLike, "*#batch 3"],
+    radius: Float[ArrayLike, "*#batch"],
+    radiance: Float[ArrayLike, "*#batch 3"],
+    *,
+    double_sided: Bool[ArrayLike, "*#batch"] | bool = False,
+) -> DiskLight:
+    """A circular disk light emitting towards ``normal``.
+
+    Args:
+        centre: Centre of the disk.
+        normal: Unit normal of the emitting face.
+        radius: Radius of the disk.
+        radiance: Linear RGB radiance.
+        double_sided: Whether the back face emits too.
+
+    Returns:
+        The light, with ``axis_u, axis_v = radius (t, b)`` for the tangent frame
+        ``(t, b, normal)`` of :func:`jaxpbr.sampling.orthonormal_basis`.
+
+    Examples:
+        >>> down = jnp.array([0.0, 0.0, -1.0])
+        >>> disk = disk_light(jnp.zeros(3), down, 0.5, jnp.ones(3))
+        >>> jnp.cross(disk.axis_u, disk.axis_v).tolist()
+        [0.0, 0.0, -0.25]
+    """
+    c, nn, rad = (jnp.asarray(a) for a in (centre, normal, radiance))
+    r = jnp.asarray(radius)
+    flag = jnp.asarray(double_sided, bool)
+    batch = jnp.broadcast_shapes(
+        c.shape[:-1], nn.shape[:-1], r.shape, rad.shape[:-1], flag.shape
+    )
+    dtype = jnp.result_type(c, nn, r, jnp.float32)
+    c, nn, rad = (jnp.broadcast_to(a.astype(dtype), (*batch, 3)) for a in (c, nn, rad))
+    r = jnp.broadcast_to(r.astype(dtype), batch)[..., None]
+    t, b = sampling.orthonormal_basis(nn)
+    return DiskLight(
+        centre=c,
+        axis_u=r * t,
+        axis_v=r * b,
+        radiance=rad,
+        double_sided=jnp.broadcast_to(flag, batch),
+    )
+
+
+def sphere_light(
+    centre: Float[ArrayLike, "*#batch 3"],
+    radius: Float[ArrayLike, "*#batch"],
+    radiance: Float[ArrayLike, "*#batch 3"],
+) -> SphereLight:
+    """A sphere light, with its arguments broadcast to one batch shape.
+
+    Args:
+        centre: Centre of the sphere.
+        radius: Radius, ``> 0``.
+        radiance: Linear RGB radiance.
+
+    Returns:
+        The light.
+
+    Raises:
+        ValueError: If a (concrete) radius is not positive.
+
+    Examples:
+        >>> sphere_light(jnp.zeros(3), jnp.array([0.5, 1.0]), jnp.ones(3)).centre.shape
+        (2, 3)
+    """
+    c, rad, r = (jnp.asarray(a) for a in (centre, radiance, radius))
+    batch = jnp.broadcast_shapes(c.shape[:-1], r.shape, rad.shape[:-1])
+    dtype = jnp.result_type(c, r, jnp.float32)
+    return SphereLight(
+        centre=jnp.broadcast_to(c.astype(dtype), (*batch, 3)),
+        radius=jnp.broadcast_to(r.astype(dtype), batch),
+        radiance=jnp.broadcast_to(rad.astype(dtype), (*batch, 3)),
+    )
+
+
 def _frame(n: Array, v: Array) -> tuple[Array, Array, Array]:
     """``(t, b, n)`` with ``v`` in the ``t n`` plane (``v.t >= 0``)."""
     t_raw = v - dot(n, v)[..., None] * n
@@ -1254,37 +1764,51 @@ def _local(x: Array, t: Array, b: Array, n: Array) -> Array:
     return jnp.stack([dot(x, t), dot(x, b), dot(x, n)], axis=-1)
 
 
+# Trailing (non-batch) rank of each field of each light type.
+_LIGHT_TRAILING: dict[type, dict[str, int]] = {
+    AreaLight: {"corners": 2, "radiance": 1, "double_sided": 0},
+    DiskLight: {
+        "centre": 1,
+        "axis_u": 1,
+        "axis_v": 1,
+        "radiance": 1,
+        "double_sided": 0,
+    },
+    SphereLight: {"centre": 1, "radius": 0, "radiance": 1},
+}
+
+
 def _broadcast_inputs(
-    light: AreaLight, position: Any, n: Any, v: Any, pr: Any, f0: Any
-) -> tuple[AreaLight, Array, Array, Array, Array, Array, Any]:
+    light: Any, position: Any, n: Any, v: Any, pr: Any, f0: Any
+) -> tuple[Any, Array, Array, Array, Array, Array, Any]:
     """Everything broadcast to one batch shape and one floating dtype."""
     arrays = [jnp.asarray(a) for a in (position, n, v, pr, f0)]
-    dtype = jnp.result_type(*arrays, light.corners, jnp.float32)
+    trailing = _LIGHT_TRAILING[type(light)]
+    fields = {k: jnp.asarray(getattr(light, k)) for k in trailing}
+    floats = [a for k, a in fields.items() if k != "double_sided"]
+    dtype = jnp.result_type(*arrays, *floats, jnp.float32)
     batch = jnp.broadcast_shapes(
-        light.corners.shape[:-2],
-        light.radiance.shape[:-1],
-        jnp.shape(light.double_sided),
+        *(a.shape[: a.ndim - trailing[k]] for k, a in fields.items()),
         arrays[0].shape[:-1],
         arrays[1].shape[:-1],
         arrays[2].shape[:-1],
         arrays[3].shape,
         arrays[4].shape[:-1],
     )
-    k = light.corners.shape[-2]
-    light = _light_unflatten(
-        None,
-        [
-            jnp.broadcast_to(light.corners.astype(dtype), (*batch, k, 3)),
-            jnp.broadcast_to(light.radiance.astype(dtype), (*batch, 3)),
-            jnp.broadcast_to(jnp.asarray(light.double_sided, bool), batch),
-        ],
-    )
+    leaves = {}
+    for k, a in fields.items():
+        a = a.astype(bool) if k == "double_sided" else a.astype(dtype)
+        shape = a.shape[a.ndim - trailing[k] :]
+        leaves[k] = jnp.broadcast_to(a, (*batch, *shape))
+    obj: Any = object.__new__(type(light))
+    for k, a in leaves.items():
+        object.__setattr__(obj, k, a)
     x, nn, vv, f0_ = (
         jnp.broadcast_to(a.astype(dtype), (*batch, 3))
         for a in (arrays[0], arrays[1], arrays[2], arrays[4])
     )
     return (
-        light,
+        obj,
         x,
         nn,
         vv,
@@ -1294,15 +1818,71 @@ def _broadcast_inputs(
     )
 
 
-def _check_shading_inputs(light: AreaLight, perceptual_roughness: ArrayLike) -> None:
-    if not isinstance(light, AreaLight):
-        raise ValueError(f"light must be an AreaLight, got {type(light).__name__}")
+# Largest sin^2 of a sphere light's angular radius: a shading point on or inside
+# the sphere sees the hemisphere towards its centre (the limit from outside).
+_MAX_SPHERE_SIN2 = 1.0 - 1e-6
+
+
+def _sphere_as_disk(c: Array, radius: Array) -> tuple[Array, Array, Array]:
+    r"""The disk of tangency of the cone from the origin to a sphere at ``c``.
+
+    The directions to the sphere are the cone of half-angle ``sigma``,
+    :math:`\sin\sigma = r / |c|`; the circle where it touches the sphere has
+    centre :math:`c \cos^2\sigma` and radius :math:`|c| \cos\sigma \sin
+    \sigma`, and the disk it bounds subtends the same cone. Returned as
+    ``(centre, u, w)`` with :math:`u \times w` towards the origin.
+    """
+    d2 = dot(c, c)
+    s2 = jnp.minimum(safe_div(radius * radius, d2), _MAX_SPHERE_SIN2)
+    s2 = jnp.where(d2 > 0, s2, _MAX_SPHERE_SIN2)
+    axis = safe_normalize(c)
+    t, b = sampling.orthonormal_basis(-axis)
+    r_disk = jnp.sqrt(d2 * s2 * (1.0 - s2))[..., None]
+    return c * (1.0 - s2)[..., None], r_disk * t, r_disk * b
+
+
+def _light_integral(
+    light: Any, minv: Array, x: Array, t: Array, b: Array, n: Array
+) -> Array:
+    """The LTC integral over a broadcast light from the point ``x``, frame (t, b, n)."""
+
+    def local(y: Array) -> Array:
+        lead = (Ellipsis,) + (None,) * (y.ndim - t.ndim) + (slice(None),)
+        return _local(y, t[lead], b[lead], n[lead])
+
+    if isinstance(light, AreaLight):
+        corners = local(light.corners - x[..., None, :])
+        return polygon_integral(minv, corners, double_sided=light.double_sided)
+    if isinstance(light, DiskLight):
+        c = local(light.centre - x)
+        u, w = local(light.axis_u), local(light.axis_v)
+        return _ellipse_integral(minv, c, u, w, light.double_sided)
+    centre, u, w = _sphere_as_disk(local(light.centre - x), light.radius)
+    return _ellipse_integral(minv, centre, u, w, jnp.ones(centre.shape[:-1], bool))
+
+
+def _f0_with_option_batch(f0: Any, *options: Any) -> Array:
+    """``f0`` broadcast over the batch axes of ``f90`` and ``diffuse_color`` too.
+
+    :func:`_broadcast_inputs` broadcasts the shading point's arrays; the options
+    are then broadcast to ``f0``'s shape, so ``f0`` must carry their batch axes.
+    """
+    f0 = jnp.asarray(f0)
+    shapes = [f0.shape[:-1]]
+    shapes += [jnp.shape(o)[:-1] for o in options if o is not None and jnp.ndim(o)]
+    return jnp.broadcast_to(f0, (*jnp.broadcast_shapes(*shapes), f0.shape[-1]))
+
+
+def _check_shading_inputs(light: Any, perceptual_roughness: ArrayLike) -> None:
+    if not isinstance(light, LIGHT_TYPES):
+        names = ", ".join(t.__name__ for t in LIGHT_TYPES)
+        raise ValueError(f"light must be one of {names}, got {type(light).__name__}")
     _checked_unit("perceptual_roughness", perceptual_roughness)
 
 
 def shade_area_light(
     table: LTCTable,
-    light: AreaLight,
+    light: AreaLight | DiskLight | SphereLight,
     position: Float[ArrayLike, "*#batch 3"],
     n: Float[ArrayLike, "*#batch 3"],
     v: Float[ArrayLike, "*#batch 3"],
@@ -1312,18 +1892,21 @@ def shade_area_light(
     f90: Float[ArrayLike, "*#batch 3"] | float = 1.0,
     diffuse_color: Float[ArrayLike, "*#batch 3"] | None = None,
 ) -> Float[Array, "*batch 3"]:
-    r"""Radiance reflected from a polygonal area light, by LTC (Heitz et al. 2016).
+    r"""Radiance reflected from an area light, by LTC (Heitz et al. 2016).
 
     .. math:: L_o = L\,\big(f_0 (E - B) + f_{90} B\big) \int_P D_{M}\,d\omega
        \;+\; c_{diff}\,L \int_P \frac{n\cdot l}{\pi}\,d\omega
 
     with ``M^{-1}``, ``E`` and ``B`` from :func:`lookup_ltc` at ``(n.v,
-    perceptual_roughness)`` and the integrals by :func:`polygon_integral` (the
-    second, Lambert's, with the identity). The light is in world space; the
-    frame ``(t, b, n)`` puts ``v`` in its ``xz`` plane. Not included: textured
-    lights (prefiltered), sphere, disk and line lights (a disk can be passed as
-    a many-sided polygon, whose area is short of the disk's by a factor
-    :math:`\sin(2\pi/N) N / (2\pi)`).
+    perceptual_roughness)``; the second integral (Lambert's) uses the identity.
+    The integrals over the light: :func:`polygon_integral` for an
+    :class:`AreaLight` (exact); :func:`ellipse_integral` for a
+    :class:`DiskLight` (exact above the horizon, a polygon-corrected clip
+    across it); for a :class:`SphereLight`, the same over the disk that
+    subtends the sphere's cone of directions (:func:`_sphere_as_disk`; the same
+    directions, so no further approximation). The light is in world space; the
+    frame ``(t, b, n)`` puts ``v`` in its ``xz`` plane. Not included: line
+    lights; textured lights are :func:`shade_textured_area_light`.
 
     Args:
         table: A fitted table (e.g. :func:`shipped_table`).
@@ -1341,11 +1924,12 @@ def shade_area_light(
         Outgoing radiance, linear RGB in the light's units.
 
     Raises:
-        ValueError: If ``light`` is not an :class:`AreaLight` or the roughness is
-            outside ``[0, 1]`` (concrete inputs).
+        ValueError: If ``light`` is not one of :data:`LIGHT_TYPES` or the
+            roughness is outside ``[0, 1]`` (concrete inputs).
 
     Gradient contract:
-        Differentiable in the light's corners and radiance, the position, ``n``,
+        Differentiable in the light's geometry (corners; centre, semi-diameters;
+        centre, radius) and radiance, the position, ``n``,
         ``v``, the roughness (through the bilinear lookup), ``f0``, ``f90`` and the
         table; finite everywhere, zero where the light is below the horizon or
         behind a single-sided light.
@@ -1364,23 +1948,29 @@ def shade_area_light(
         0.227
     """
     _check_shading_inputs(light, perceptual_roughness)
+    f0 = _f0_with_option_batch(f0, f90, diffuse_color)
     light, x, n, v, pr, f0, dtype = _broadcast_inputs(
         light, position, n, v, perceptual_roughness, f0
     )
     t, b, nn = _frame(n, v)
     mu = jnp.clip(dot(nn, v), 0.0, 1.0)
     minv, e, bias = lookup_ltc(table, mu, pr)
-    rel = light.corners - x[..., None, :]
-    local = _local(rel, t[..., None, :], b[..., None, :], nn[..., None, :])
-    spec = polygon_integral(minv, local, double_sided=light.double_sided)
+    if diffuse_color is None:
+        spec = _light_integral(light, minv, x, t, b, nn)
+    else:
+        # The specular and the Lambert integral (the identity) as one vmapped
+        # integral: one program for both, half the compile time.
+        identity = jnp.broadcast_to(
+            jnp.asarray([1.0, 0.0, 0.0, 1.0], dtype), minv.shape
+        )
+        both = jax.vmap(lambda m: _light_integral(light, m, x, t, b, nn))(
+            jnp.stack([minv, identity])
+        )
+        spec, lambert = both[0], both[1]
     f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
     scale = f0 * (e - bias)[..., None] + f90 * bias[..., None]
     out = light.radiance * scale * spec[..., None]
     if diffuse_color is not None:
-        identity = jnp.broadcast_to(
-            jnp.asarray([1.0, 0.0, 0.0, 1.0], dtype), minv.shape
-        )
-        lambert = polygon_integral(identity, local, double_sided=light.double_sided)
         albedo = jnp.broadcast_to(jnp.asarray(diffuse_color, dtype), f0.shape)
         out = out + light.radiance * albedo * lambert[..., None]
     return out
@@ -1403,7 +1993,7 @@ def _polygon_normal(c: Array) -> tuple[Array, Array]:
 
 def area_light_reference(
     key: PRNGKeyArray,
-    light: AreaLight,
+    light: AreaLight | DiskLight | SphereLight,
     position: Float[ArrayLike, "*#batch 3"],
     n: Float[ArrayLike, "*#batch 3"],
     v: Float[ArrayLike, "*#batch 3"],
@@ -1419,9 +2009,12 @@ def area_light_reference(
        f = D\,V\,F \ (\text{:func:`jaxpbr.brdf.specular_lobe`})
 
     Multiple importance sampling with the balance heuristic, one sample of each
-    technique per iteration: ``p_a``, a uniform point ``y`` of the polygon (a
-    triangle fan chosen by area, then uniform in the triangle), of solid-angle
-    density :math:`p_a(l) = \lVert y - x\rVert^2 / (A\,|n_L\cdot l|)`; and
+    technique per iteration: ``p_a``, a point of the light: for a polygon, a
+    uniform point ``y`` (a triangle of the fan chosen by area, then uniform in
+    it), for a disk a uniform point (the concentric map), both of solid-angle
+    density :math:`p_a(l) = \lVert y - x\rVert^2 / (A\,|n_L\cdot l|)`, and for
+    a sphere a uniform direction of its cone, :math:`p_a = 1 / (2\pi (1 -
+    \cos\sigma))`; and
     ``p_b``, reflection about a GGX visible normal
     (:func:`jaxpbr.sampling.sample_ggx_vndf`), density :math:`D_v(h) / (4\,v\cdot
     h)`, which hits the light or not. Each iteration's estimate
@@ -1433,7 +2026,7 @@ def area_light_reference(
     the variance of the better technique wherever one is good: light sampling
     for small or distant lights, BRDF sampling for large lights and narrow lobes.
     Single-sided lights emit only towards their front (``(x - c_0)\cdot n_L >
-    0``).
+    0``); a sphere emits towards every point outside it (``x`` must be).
 
     Args:
         key: PRNG key (the same uniform numbers serve every batch element).
@@ -1465,15 +2058,156 @@ def area_light_reference(
     _check_shading_inputs(light, perceptual_roughness)
     if not isinstance(num_samples, int) or num_samples < 2:
         raise ValueError(f"num_samples must be an int >= 2, got {num_samples!r}")
+    f0 = _f0_with_option_batch(f0, f90)
     return _reference(
         key, light, position, n, v, perceptual_roughness, f0, f90, num_samples
     )
 
 
+# Each light's sampling technique "a" for the reference, in the local frame of
+# the shading point (the origin), its geometry expanded over a sample axis:
+# sample(u) -> (l, p_a(l), w) and pdf(l) -> (p_a(l), w) (zero where l misses the
+# light), both solid-angle densities, w the radiance factor at l (1 here: the
+# lights are uniform), and whether the light emits towards the origin.
+
+
+def _polygon_technique(c: Array) -> tuple[Any, Any, Array]:
+    # A triangle of the fan c0 ci ci+1 chosen by area, then a uniform point of it
+    # (sqrt warp); p_a = |y|^2 / (A |n_L . l|) for the polygon's area A.
+    n_light, area = _polygon_normal(c)
+    c0 = c[..., 0, :]
+    e1 = c[..., 1:-1, :] - c0[..., None, :]
+    e2 = c[..., 2:, :] - c0[..., None, :]
+    tri = 0.5 * jnp.sqrt(jnp.maximum(dot(cross(e1, e2), cross(e1, e2)), 0.0))
+    cdf = jnp.cumsum(tri, axis=-1)
+
+    def pdf_at(l: Array, d2: Array) -> Array:
+        cos_l = jnp.abs(dot(n_light, l))
+        return jnp.where(cos_l > 0, d2 / (area * jnp.where(cos_l > 0, cos_l, 1.0)), 0.0)
+
+    def sample(u: Array) -> tuple[Array, Array, float]:
+        target = u[..., 0:1] * cdf[..., -1:]
+        index = jnp.minimum(
+            jnp.sum((target >= cdf).astype(jnp.int32), axis=-1), tri.shape[-1] - 1
+        )
+        pick = jax.nn.one_hot(index, tri.shape[-1], dtype=c.dtype)
+        lower = jnp.sum(pick * (cdf - tri), axis=-1)
+        width = jnp.sum(pick * tri, axis=-1)
+        u0 = jnp.clip((target[..., 0] - lower) / jnp.where(width > 0, width, 1.0), 0, 1)
+        s = jnp.sqrt(u0)
+        a1 = jnp.sum(pick[..., None] * e1, axis=-2)
+        a2 = jnp.sum(pick[..., None] * e2, axis=-2)
+        y = c0 + (s * (1.0 - u[..., 1]))[..., None] * a1
+        y = y + (s * u[..., 1])[..., None] * a2
+        return safe_normalize(y), pdf_at(safe_normalize(y), dot(y, y)), 1.0
+
+    def pdf(l: Array) -> tuple[Array, float]:
+        denom = dot(n_light, l)
+        dist = jnp.where(
+            denom != 0, dot(n_light, c0) / jnp.where(denom != 0, denom, 1.0), -1.0
+        )
+        hit_point = dist[..., None] * l
+        edges = jnp.roll(c, -1, axis=-2) - c
+        side = dot(cross(edges, hit_point[..., None, :] - c), n_light[..., None, :])
+        hit = (dist > 0) & jnp.all(side >= 0, axis=-1)
+        return jnp.where(hit, pdf_at(l, dist * dist), 0.0), 1.0
+
+    return sample, pdf, -dot(c0, n_light) > 0
+
+
+def _disk_technique(c: Array, u_axis: Array, w_axis: Array) -> tuple[Any, Any, Array]:
+    # A uniform point of the ellipse c + x u + y w, (x, y) uniform in the unit
+    # disk (the concentric map; an affine map keeps uniformity), area pi |u x w|;
+    # p_a = |y|^2 / (A |n_L . l|).
+    normal = cross(u_axis, w_axis)
+    area = math.pi * jnp.sqrt(dot(normal, normal))
+    n_light = safe_normalize(normal)
+    g11, g12, g22 = dot(u_axis, u_axis), dot(u_axis, w_axis), dot(w_axis, w_axis)
+    gram = g11 * g22 - g12 * g12
+
+    def pdf_at(l: Array, d2: Array) -> Array:
+        cos_l = jnp.abs(dot(n_light, l))
+        return jnp.where(cos_l > 0, d2 / (area * jnp.where(cos_l > 0, cos_l, 1.0)), 0.0)
+
+    def sample(u: Array) -> tuple[Array, Array, float]:
+        dx, dy, _ = sampling._concentric_disk(u)
+        y = c + dx[..., None] * u_axis + dy[..., None] * w_axis
+        return safe_normalize(y), pdf_at(safe_normalize(y), dot(y, y)), 1.0
+
+    def pdf(l: Array) -> tuple[Array, float]:
+        denom = dot(n_light, l)
+        dist = jnp.where(
+            denom != 0, dot(n_light, c) / jnp.where(denom != 0, denom, 1.0), -1.0
+        )
+        q = dist[..., None] * l - c
+        # (alpha, beta) with q = alpha u + beta w, from the 2 x 2 Gram system.
+        qu, qw = dot(q, u_axis), dot(q, w_axis)
+        safe = jnp.where(gram > 0, gram, 1.0)
+        alpha = (g22 * qu - g12 * qw) / safe
+        beta = (g11 * qw - g12 * qu) / safe
+        hit = (dist > 0) & (alpha * alpha + beta * beta <= 1.0) & (gram > 0)
+        return jnp.where(hit, pdf_at(l, dist * dist), 0.0), 1.0
+
+    return sample, pdf, -dot(c, n_light) > 0
+
+
+def _sphere_technique(c: Array, radius: Array) -> tuple[Any, Any, Array]:
+    # A uniform direction of the cone to the sphere (half-angle sigma, sin sigma =
+    # r / |c|): cos theta = 1 - u0 (1 - cos sigma), phi = 2 pi u1, of density
+    # p_a = 1 / (2 pi (1 - cos sigma)) inside the cone; 1 - cos sigma is formed
+    # as sin^2 sigma / (1 + cos sigma), without cancellation.
+    d2 = dot(c, c)
+    s2 = jnp.minimum(radius * radius / jnp.where(d2 > 0, d2, 1.0), 1.0)
+    cos_max = jnp.sqrt(1.0 - s2)
+    one_minus = s2 / (1.0 + cos_max)
+    density = 1.0 / (2.0 * math.pi * jnp.where(one_minus > 0, one_minus, 1.0))
+    axis = safe_normalize(c)
+    t, b = sampling.orthonormal_basis(axis)
+
+    def sample(u: Array) -> tuple[Array, Array, float]:
+        one_minus_cos = u[..., 0] * one_minus
+        cos_t = 1.0 - one_minus_cos
+        sin_t = jnp.sqrt(jnp.maximum(one_minus_cos * (2.0 - one_minus_cos), 0.0))
+        phi = 2.0 * math.pi * u[..., 1]
+        l = (
+            (sin_t * jnp.cos(phi))[..., None] * t
+            + (sin_t * jnp.sin(phi))[..., None] * b
+            + cos_t[..., None] * axis
+        )
+        return l, jnp.broadcast_to(density, cos_t.shape), 1.0
+
+    def pdf(l: Array) -> tuple[Array, float]:
+        return jnp.where(dot(l, axis) >= cos_max, density, 0.0), 1.0
+
+    return sample, pdf, jnp.ones(d2.shape, bool)
+
+
+def _reference_frame(
+    light: Any, position: Any, n: Any, v: Any, pr: Any, f0: Any, f90: Any
+) -> tuple[Any, ...]:
+    """Broadcast inputs, the local view, alpha and ``local(world_vector)``.
+
+    ``local`` maps the light's world vectors to the shading frame with a sample
+    axis inserted after the batch axes (for the techniques above).
+    """
+    light, x, n, vw, pr, f0, dtype = _broadcast_inputs(light, position, n, v, pr, f0)
+    t, b, nn = _frame(n, vw)
+    v_loc = _local(vw, t, b, nn)
+    alpha = brdf.perceptual_roughness_to_alpha(pr)
+    f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
+
+    def local(y: Array) -> Array:
+        lead = (Ellipsis,) + (None,) * (y.ndim - t.ndim) + (slice(None),)
+        out = _local(y, t[lead], b[lead], nn[lead])
+        return jnp.expand_dims(out, t.ndim - 1)
+
+    return light, x, v_loc, alpha, f0, f90, local
+
+
 @functools.partial(jax.jit, static_argnames=("num_samples",))
 def _reference(
     key: Array,
-    light: AreaLight,
+    light: Any,
     position: Any,
     n: Any,
     v: Any,
@@ -1482,73 +2216,67 @@ def _reference(
     f90: Any,
     num_samples: int,
 ) -> ibl.ReferenceEstimate:
-    light, x, n, vw, pr, f0, dtype = _broadcast_inputs(
-        light, position, n, v, perceptual_roughness, f0
+    light, x, v_loc, alpha, f0, f90, local = _reference_frame(
+        light, position, n, v, perceptual_roughness, f0, f90
     )
-    t, b, nn = _frame(n, vw)
-    v_loc = _local(vw, t, b, nn)
-    rel = light.corners - x[..., None, :]
-    c = _local(rel, t[..., None, :], b[..., None, :], nn[..., None, :])
-    n_light, area = _polygon_normal(c)
-    # In the local frame the shading point is the origin: front iff -c0.nL > 0.
-    front = -dot(c[..., 0, :], n_light) > 0
-    emits = front | light.double_sided
-    alpha = brdf.perceptual_roughness_to_alpha(pr)
-    f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
-    radiance = light.radiance
+    if isinstance(light, AreaLight):
+        sample, pdf_light, front = _polygon_technique(
+            local(light.corners - x[..., None, :])
+        )
+        emits = front[..., 0] | light.double_sided
+    elif isinstance(light, DiskLight):
+        c = local(light.centre - x)
+        sample, pdf_light, front = _disk_technique(
+            c, local(light.axis_u), local(light.axis_v)
+        )
+        emits = front[..., 0] | light.double_sided
+    else:
+        sample, pdf_light, _ = _sphere_technique(
+            local(light.centre - x), light.radius[..., None]
+        )
+        emits = jnp.ones(light.radius.shape, bool)
 
+    return _mis_estimate(
+        key,
+        v_loc,
+        alpha,
+        f0,
+        f90,
+        sample,
+        pdf_light,
+        light.radiance * emits[..., None],
+        num_samples,
+    )
+
+
+def _mis_estimate(
+    key: Array,
+    v_loc: Array,
+    alpha: Array,
+    f0: Array,
+    f90: Array,
+    sample: Any,
+    pdf_light: Any,
+    radiance: Array,
+    num_samples: int,
+) -> ibl.ReferenceEstimate:
+    """The balance-heuristic estimate of :func:`area_light_reference`.
+
+    ``sample(u) -> (l, p_a, w)`` and ``pdf_light(l) -> (p_a, w)`` are the light's
+    technique (``w``: a per-direction radiance factor, e.g. a texture, ``(...,
+    1)`` or ``(..., 3)``); ``radiance`` ``(*batch, 3)`` scales the result.
+    """
+    dtype = v_loc.dtype
     u = jax.random.uniform(key, (num_samples, 4), dtype)
-    lead = (None,) * (c.ndim - 2)  # samples go after the batch axes
-    u = u[lead]
-    # Expand the per-light quantities over the sample axis.
-    ce = c[..., None, :, :]
-    nl_e = n_light[..., None, :]
-    area_e = area[..., None]
+    u = u[(None,) * (v_loc.ndim - 1)]  # samples go after the batch axes
     v_e = v_loc[..., None, :]
     a_e = alpha[..., None]
 
-    # Technique a: a uniform point of the polygon (fan of triangles c0 ci ci+1).
-    c0 = ce[..., 0, :]
-    e1 = ce[..., 1:-1, :] - c0[..., None, :]
-    e2 = ce[..., 2:, :] - c0[..., None, :]
-    tri = 0.5 * jnp.sqrt(jnp.maximum(dot(cross(e1, e2), cross(e1, e2)), 0.0))
-    cdf = jnp.cumsum(tri, axis=-1)
-    total = cdf[..., -1:]
-    target = u[..., 0:1] * total
-    index = jnp.sum((target >= cdf).astype(jnp.int32), axis=-1)
-    index = jnp.minimum(index, tri.shape[-1] - 1)
-    pick = jax.nn.one_hot(index, tri.shape[-1], dtype=dtype)
-    lower = jnp.sum(pick * (cdf - tri), axis=-1)
-    width = jnp.sum(pick * tri, axis=-1)
-    u0 = jnp.clip((target[..., 0] - lower) / jnp.where(width > 0, width, 1.0), 0, 1)
-    s = jnp.sqrt(u0)
-    a1 = jnp.sum(pick[..., None] * e1, axis=-2)
-    a2 = jnp.sum(pick[..., None] * e2, axis=-2)
-    y = c0 + (s * (1.0 - u[..., 1]))[..., None] * a1 + (s * u[..., 1])[..., None] * a2
-    l_a = safe_normalize(y)
-    d2_a = dot(y, y)
-
-    # Technique b: reflection about a GGX visible normal.
+    # Technique a: a point of the light. Technique b: reflection about a GGX
+    # visible normal, of density D_v(h) / (4 v.h).
+    l_a, p_a, w_a = sample(u[..., 0:2])
     h_b = sampling.sample_ggx_vndf(u[..., 2:4], v_e, a_e, a_e)
     l_b = sampling.reflect(v_e, h_b)
-    denom = dot(nl_e, l_b)
-    dist = jnp.where(
-        denom != 0, dot(nl_e, c0) / jnp.where(denom != 0, denom, 1.0), -1.0
-    )
-    hit_point = dist[..., None] * l_b
-    edges = jnp.roll(ce, -1, axis=-2) - ce
-    inside = jnp.all(
-        dot(cross(edges, hit_point[..., None, :] - ce), nl_e[..., None, :]) >= 0,
-        axis=-1,
-    )
-    hit = (dist > 0) & inside
-    d2_b = dist * dist
-
-    def pdf_area(l: Array, d2: Array) -> Array:
-        cos_l = jnp.abs(dot(nl_e, l))
-        return jnp.where(
-            cos_l > 0, d2 / (area_e * jnp.where(cos_l > 0, cos_l, 1.0)), 0.0
-        )
 
     def pdf_brdf(l: Array) -> Array:
         h = safe_normalize(v_e + l)
@@ -1569,17 +2297,17 @@ def _reference(
         )
         return f * jnp.maximum(l[..., 2], 0.0)[..., None]
 
-    p_a = pdf_area(l_a, d2_a)
     den_a = p_a + pdf_brdf(l_a)
-    term_a = lobe(l_a) / jnp.where(den_a > 0, den_a, 1.0)[..., None]
-    den_b = pdf_area(l_b, d2_b) + pdf_brdf(l_b)
-    ok_b = hit & (den_b > 0)
+    term_a = lobe(l_a) * w_a / jnp.where(den_a > 0, den_a, 1.0)[..., None]
+    p_a_b, w_b = pdf_light(l_b)
+    den_b = p_a_b + pdf_brdf(l_b)
+    ok_b = (p_a_b > 0) & (den_b > 0)
     term_b = jnp.where(
-        ok_b[..., None], lobe(l_b) / jnp.where(ok_b, den_b, 1.0)[..., None], 0.0
+        ok_b[..., None], lobe(l_b) * w_b / jnp.where(ok_b, den_b, 1.0)[..., None], 0.0
     )
-    sample = (term_a + term_b) * (radiance * emits[..., None])[..., None, :]
-    mean = jnp.mean(sample, axis=-2)
-    std = jnp.std(sample, axis=-2, ddof=1)
+    sample_rgb = (term_a + term_b) * radiance[..., None, :]
+    mean = jnp.mean(sample_rgb, axis=-2)
+    std = jnp.std(sample_rgb, axis=-2, ddof=1)
     return ibl.ReferenceEstimate(
         radiance=mean, standard_error=std / math.sqrt(num_samples)
     )
@@ -1613,3 +2341,19 @@ def _main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     _main()
+
+
+# Textured lights live in a module of their own, re-exported here (it uses the
+# helpers above, so it is imported last).
+from jaxpbr._ltc_texture import (  # noqa: E402
+    LightTexture as LightTexture,
+)
+from jaxpbr._ltc_texture import (  # noqa: E402
+    prefilter_light_texture as prefilter_light_texture,
+)
+from jaxpbr._ltc_texture import (  # noqa: E402
+    shade_textured_area_light as shade_textured_area_light,
+)
+from jaxpbr._ltc_texture import (  # noqa: E402
+    textured_area_light_reference as textured_area_light_reference,
+)

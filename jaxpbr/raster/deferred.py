@@ -68,6 +68,15 @@ from jaxpbr.raster.camera import look_at, perspective, transform_points
 from jaxpbr.raster.gbuffer import GBuffer, build_scene_gbuffer, rasterize_scene
 from jaxpbr.raster.rasterizer import Visibility
 
+#: What ``area_lights`` takes: one batch of lights of a :data:`jaxpbr.ltc.LIGHT_TYPES`
+#: type, or a list of such batches.
+AreaLights = (
+    ltc.AreaLight
+    | ltc.DiskLight
+    | ltc.SphereLight
+    | Sequence[ltc.AreaLight | ltc.DiskLight | ltc.SphereLight]
+)
+
 __all__ = [
     "IRRADIANCE_MODES",
     "Environment",
@@ -504,6 +513,38 @@ def _shade_environment(
     return out * env.intensity
 
 
+# Rank of one light's first field, per area-light type (the batch axis is extra).
+_AREA_LIGHT_RANK = {
+    ltc.AreaLight: ("corners", 2),
+    ltc.DiskLight: ("centre", 1),
+    ltc.SphereLight: ("centre", 1),
+}
+
+
+def _area_light_groups(area_lights: Any) -> list[Any]:
+    """``area_lights`` as a list of light batches, each with one batch axis."""
+    if area_lights is None:
+        return []
+    groups = (
+        list(area_lights) if isinstance(area_lights, (list, tuple)) else [area_lights]
+    )
+    for group in groups:
+        if not isinstance(group, ltc.LIGHT_TYPES):
+            names = ", ".join(t.__name__ for t in ltc.LIGHT_TYPES)
+            raise ValueError(
+                f"area_lights must be one of {names} or a list of them, got "
+                f"{type(group).__name__}"
+            )
+        field, rank = _AREA_LIGHT_RANK[type(group)]
+        shape = jnp.shape(getattr(group, field))
+        if len(shape) != rank + 1:
+            raise ValueError(
+                f"area_lights must have one batch axis: {type(group).__name__}.{field} "
+                f"of shape (num_lights, {', '.join(['...'] * rank)}), got {shape}"
+            )
+    return groups
+
+
 def shade_gbuffer(
     gbuffer: GBuffer,
     v: Float[ArrayLike, "*#pixels 3"],
@@ -511,7 +552,7 @@ def shade_gbuffer(
     material: brdf.MetallicRoughnessMaterial | None = None,
     lights: gltf.Lights | None = None,
     light_visibility: Float[ArrayLike, "num_lights *#batch height width"] | None = None,
-    area_lights: ltc.AreaLight | None = None,
+    area_lights: AreaLights | None = None,
     ltc_table: ltc.LTCTable | None = None,
     environment: Environment | None = None,
     background: Float[ArrayLike, "*#background 3"] | None = None,
@@ -547,7 +588,8 @@ def shade_gbuffer(
         lights: Punctual lights with one batch axis ``(num_lights,)``.
         light_visibility: Shadow visibility in ``[0, 1]`` per light and pixel;
             ``None`` = unshadowed.
-        area_lights: Polygonal lights with one batch axis.
+        area_lights: Area lights (:data:`jaxpbr.ltc.LIGHT_TYPES`), each with one
+            batch axis, or a list of such batches (e.g. quads and spheres).
         ltc_table: The LTC table (default :func:`jaxpbr.ltc.shipped_table`).
         environment: Image-based lighting.
         background: Radiance of the background pixels (broadcasting against
@@ -644,12 +686,8 @@ def shade_gbuffer(
 
         out, _ = jax.lax.scan(add_light, out, (lights, vis))
 
-    if area_lights is not None:
-        if area_lights.corners.ndim != 3:
-            raise ValueError(
-                "area_lights must have one batch axis (num_lights, corners, 3), "
-                f"got corners of shape {area_lights.corners.shape}"
-            )
+    groups = _area_light_groups(area_lights)
+    if groups:
         lut = ltc.shipped_table() if ltc_table is None else ltc_table
         base = _base_layer(m)
         diel_f0, diel_f90 = brdf._dielectric_f0_f90(base)
@@ -658,7 +696,7 @@ def shade_gbuffer(
         f90 = jnp.broadcast_to(diel_f90 * (1.0 - metallic) + metallic, f0.shape)
         diffuse = base.base_color * (1.0 - metallic)
 
-        def add_area(acc: Array, light: ltc.AreaLight) -> tuple[Array, None]:
+        def add_area(acc: Array, light: Any) -> tuple[Array, None]:
             radiance = ltc.shade_area_light(
                 lut,
                 light,
@@ -672,7 +710,8 @@ def shade_gbuffer(
             )
             return acc + radiance.astype(dtype), None
 
-        out, _ = jax.lax.scan(add_area, out, area_lights)
+        for group in groups:
+            out, _ = jax.lax.scan(add_area, out, group)
 
     if environment is not None:
         out = out + _shade_environment(
@@ -966,7 +1005,7 @@ def render_scene(
     resolution: tuple[int, int],
     lights: gltf.Lights | None = None,
     shadows: shadow.ShadowMap | None = None,
-    area_lights: ltc.AreaLight | None = None,
+    area_lights: AreaLights | None = None,
     environment: Environment | None = None,
     background: Float[ArrayLike, "*#background 3"] | None = None,
     multiple_scattering: str = "kulla_conty2017",
@@ -992,7 +1031,7 @@ def render_scene(
         lights: Punctual lights (e.g. ``scene.lights``), one batch axis.
         shadows: Their shadow maps from :func:`shadow_maps`; ``None`` =
             unshadowed.
-        area_lights: Polygonal lights, one batch axis.
+        area_lights: Area lights, as for :func:`shade_gbuffer`.
         environment: Image-based lighting (:func:`prepare_environment`).
         background: RGB radiance behind the geometry (default: the
             environment, or black).

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from _tolerances import atol, rtol
+from jaxtyping import TypeCheckError
 
 from jaxpbr import brdf, envmap, gltf, ibl, ltc
 from jaxpbr.raster import GBuffer, deferred
@@ -280,6 +281,37 @@ def test_area_lights_match_ltc_and_emission_adds():
         + 0.5
     )
     np.testing.assert_allclose(got, want, rtol=1e-5)
+
+
+def test_mixed_area_light_types_add():
+    # A list of light batches (quads, disks, spheres) shades as the sum of each
+    # light shaded alone; a wrong type or batch rank is named.
+    n = _hemisphere_normals()[None]
+    g = _gbuffer(np.zeros((1, 6, 3)), n)
+    m = brdf.MetallicRoughnessMaterial([0.5, 0.5, 0.5], 0.0, 0.5)
+    v = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0]), (1, 6, 3))
+    quad = ltc.quad_light(
+        jnp.array([0.0, 2.0, 0.0]),
+        jnp.array([1.0, 0.0, 0.0]),
+        jnp.array([0.0, 0.0, 1.0]),
+        jnp.full(3, 4.0),
+    )
+    disk = ltc.disk_light(
+        jnp.array([1.0, 2.0, 0.0]), jnp.array([0.0, -1.0, 0.0]), 0.5, jnp.full(3, 2.0)
+    )
+    sphere = ltc.sphere_light(jnp.array([-1.0, 1.5, 0.5]), 0.3, jnp.full(3, 3.0))
+    lights = [jax.tree.map(lambda x: x[None], a) for a in (quad, disk, sphere)]
+    got = deferred.shade_gbuffer(g, v, material=m, area_lights=lights)
+    alone = sum(
+        deferred.shade_gbuffer(g, v, material=m, area_lights=one) for one in lights
+    )
+    np.testing.assert_allclose(got, alone, rtol=1e-5, atol=1e-7)
+    assert float(jnp.min(got)) > 0.0
+    # (Under the suite's jaxtyping hook the annotation fires first.)
+    with pytest.raises((ValueError, TypeCheckError), match="area_lights"):
+        deferred.shade_gbuffer(g, v, material=m, area_lights=[quad.corners])
+    with pytest.raises(ValueError, match=r"one batch axis: SphereLight\.centre"):
+        deferred.shade_gbuffer(g, v, material=m, area_lights=sphere)
 
 
 def test_jit_equals_eager_and_vmap_over_light_sets():
