@@ -12,7 +12,10 @@ Two measurements, each beside a baseline measured in the same run:
   G-buffer (a tilted plane seen by a pinhole camera; per-pixel roughness and
   ``f0``) lit by one quad light, against a vectorised NumPy implementation of the
   same shading (frame, bilinear lookup, ``M^-1``, horizon clipping, edge sum;
-  float32), run on ``--numpy-rows`` rows and scaled to the full image.
+  float32), run on ``--numpy-rows`` rows and scaled to the full image;
+* **shapes**: the same G-buffer under a disk, a sphere (``ellipse_integral``)
+  and a textured quad (``shade_textured_area_light``, a 64 x 64 texture) at the
+  quad's place, each against the quad's time in the same run.
 
 Each runs in its own process (spawn) so that its peak resident memory is its own.
 Printed: best time, first call (for JAX: tracing and compilation included, so
@@ -228,18 +231,43 @@ def _run(impl: str, args: argparse.Namespace, queue: mp.Queue) -> None:
         )
     else:
         g = _gbuffer(_RES, _RES)
-        if impl == "shade-jaxpbr":
+        if impl.startswith("shade-") and impl != "shade-numpy":
             import jax
             import jax.numpy as jnp
 
             from jaxpbr import ltc
 
             table = ltc.shipped_table()
-            light = ltc.quad_light(
-                _LIGHT["centre"], _LIGHT["u"], _LIGHT["v"], np.ones(3, np.float32)
-            )
+            one = np.ones(3, np.float32)
+            quad = ltc.quad_light(_LIGHT["centre"], _LIGHT["u"], _LIGHT["v"], one)
+            # The other shapes at the quad's place, of about its solid angle.
+            size = float(np.linalg.norm(_LIGHT["u"]))
+            normal = np.cross(_LIGHT["u"], _LIGHT["v"])
+            normal = normal / np.linalg.norm(normal)
+            lights = {
+                "shade-jaxpbr": quad,
+                "shade-disk": ltc.disk_light(
+                    _LIGHT["centre"], normal, size / math.sqrt(math.pi), one
+                ),
+                "shade-sphere": ltc.sphere_light(
+                    _LIGHT["centre"], size / math.sqrt(math.pi), one
+                ),
+            }
             args_j = [jnp.asarray(g[k]) for k in ("position", "n", "v", "pr", "f0")]
-            shade = jax.jit(ltc.shade_area_light)
+            if impl == "shade-textured":
+                rng = np.random.default_rng(1)
+                tex = ltc.prefilter_light_texture(
+                    jnp.asarray(rng.uniform(0, 1, (64, 64, 3)), jnp.float32)
+                )
+                jitted = jax.jit(ltc.shade_textured_area_light)
+
+                def shade(*a: object) -> object:
+                    return jitted(a[0], a[1], tex, *a[2:])
+
+                light = quad
+            else:
+                shade = jax.jit(ltc.shade_area_light)
+                light = lights[impl]
             t0 = time.perf_counter()
             out = jax.block_until_ready(shade(table, light, *args_j))
             first = time.perf_counter() - t0
@@ -248,7 +276,8 @@ def _run(impl: str, args: argparse.Namespace, queue: mp.Queue) -> None:
                 t0 = time.perf_counter()
                 jax.block_until_ready(shade(table, light, *args_j))
                 times.append(time.perf_counter() - t0)
-            np.save("/tmp/bench_ltc_jaxpbr.npy", np.asarray(out)[: args.numpy_rows])
+            if impl == "shade-jaxpbr":
+                np.save("/tmp/bench_ltc_jaxpbr.npy", np.asarray(out)[: args.numpy_rows])
             result.update(best_s=min(times), first_call_s=first)
         else:
             from jaxpbr import ltc
@@ -287,7 +316,8 @@ def main() -> None:
         f"machine: {platform.machine()}, {os.cpu_count()} cpus, python "
         f"{platform.python_version()}, jax {jax.__version__}, numpy {np.__version__}"
     )
-    impls = ["shade-numpy", "shade-jaxpbr"]
+    impls = ["shade-numpy", "shade-jaxpbr", "shade-disk", "shade-sphere"]
+    impls += ["shade-textured"]
     if not args.skip_fit:
         impls += ["fit-nelder-mead", "fit-jaxpbr"]
     results = {}
@@ -317,6 +347,13 @@ def main() -> None:
         f"{pixels / results['shade-numpy']['best_s'] / 1e6:.1f} M px/s (scaled from "
         f"{args.numpy_rows} rows), ratio numpy / jaxpbr = {shade_ratio:.1f}x"
     )
+    quad_s = results["shade-jaxpbr"]["best_s"]
+    for name in ("shade-disk", "shade-sphere", "shade-textured"):
+        r = results[name]
+        print(
+            f"    {name[6:]:>8} light: {pixels / r['best_s'] / 1e6:.1f} M px/s, "
+            f"{r['best_s'] / quad_s:.1f}x the quad's time (same run)"
+        )
     a = np.load("/tmp/bench_ltc_numpy.npy")
     b = np.load("/tmp/bench_ltc_jaxpbr.npy")
     print(f"    agreement: max |numpy - jaxpbr| = {np.abs(a - b).max():.1e}")

@@ -223,6 +223,80 @@ fig.tight_layout()
 plt.show()
 
 # %% [markdown]
+# ## 4b. Disk, sphere and textured lights
+#
+# The same plane under a disk light, a sphere light and a textured quad (a
+# checkerboard of two colours). Disks and spheres go through
+# `ltc.ellipse_integral` (exact above the horizon; a sphere is the disk its cone
+# of directions touches), the textured quad through
+# `ltc.shade_textured_area_light` (the polygon integral times one prefiltered
+# fetch). Bottom row: the Monte Carlo references (`ltc.area_light_reference`,
+# `ltc.textured_area_light_reference`, the unfiltered texture).
+
+# %%
+disk = ltc.disk_light(
+    jnp.array([0.0, 1.0, 1.2]), jnp.array([0.0, -0.6, -0.8]), 0.6, jnp.full((3,), 4.0)
+)
+sphere = ltc.sphere_light(jnp.array([0.0, 1.0, 1.2]), 0.4, jnp.full((3,), 4.0))
+checker = np.indices((16, 16)).sum(axis=0) // 4 % 2
+texels = np.where(checker[..., None] == 1, [1.0, 0.9, 0.6], [0.2, 0.4, 1.0])
+light_texture = ltc.prefilter_light_texture(jnp.asarray(texels, f32))
+shade = jax.jit(ltc.shade_area_light)
+images = {
+    "disk": shade(table, disk, position, normal, view, pr_img, f0),
+    "sphere": shade(table, sphere, position, normal, view, pr_img, f0),
+    "textured quad": jax.jit(ltc.shade_textured_area_light)(
+        table, quad, light_texture, position, normal, view, pr_img, f0
+    ),
+}
+refs = {
+    "disk": ltc.area_light_reference(
+        jax.random.key(2),
+        disk,
+        position,
+        normal,
+        view,
+        pr_img,
+        f0,
+        num_samples=IMAGE_MC,
+    ),
+    "sphere": ltc.area_light_reference(
+        jax.random.key(3),
+        sphere,
+        position,
+        normal,
+        view,
+        pr_img,
+        f0,
+        num_samples=IMAGE_MC,
+    ),
+    "textured quad": ltc.textured_area_light_reference(
+        jax.random.key(4),
+        quad,
+        jnp.asarray(texels, f32),
+        position,
+        normal,
+        view,
+        pr_img,
+        f0,
+        num_samples=IMAGE_MC,
+    ),
+}
+fig, axes = plt.subplots(2, 3, figsize=(13, 8.4))
+for col, name in enumerate(images):
+    for row, data in enumerate((images[name], refs[name].radiance)):
+        d = np.asarray(data)
+        axes[row, col].imshow(np.clip(d / (1 + d), 0, 1), origin="lower")
+        axes[row, col].set_title(f"{name}: {'LTC' if row == 0 else 'Monte Carlo'}")
+        axes[row, col].grid(False)
+    got, ref = np.asarray(images[name]), np.asarray(refs[name].radiance)
+    lit = ref > 1e-3 * ref.max()
+    rel = np.abs(got - ref)[lit] / ref[lit]
+    print(f"{name}: relative error over lit pixels, median {np.median(rel):.3f}")
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
 # ## 5. Re-fitting cells
 #
 # `ltc.fit_ltc_cells` fits any cells from given starts (here each from its

@@ -56,12 +56,12 @@ from jaxpbr.raster import deferred
 from jaxpbr.raster.gbuffer import rasterize_scene
 
 SMALL = os.environ.get("JAXPBR_SMALL") == "1"
-RES = (48, 64) if SMALL else (150, 200)  # (height, width) of the material renders
-SIL_RES = (64, 64) if SMALL else (128, 128)  # silhouettes
+RES = (32, 48) if SMALL else (150, 200)  # (height, width) of the material renders
+SIL_RES = (48, 48) if SMALL else (128, 128)  # silhouettes
 MAX_TEXTURE = 128 if SMALL else 1024
 # Prefiltered cube face, GGX samples per texel and DFG table size.
 PREFILTER = {"prefilter_size": 16, "num_samples": 16, "dfg_size": 32} if SMALL else {}
-MATERIAL_ITERATIONS = 150 if SMALL else 500
+MATERIAL_ITERATIONS = 60 if SMALL else 500
 plt.rcParams.update({"figure.dpi": 100})
 print(f"jax {jax.__version__}; SMALL = {SMALL}")
 START = time.perf_counter()

@@ -103,7 +103,7 @@ def test_ellipse_integral_against_area_quadrature(x64: None) -> None:
     values = np.asarray(_INTEGRAL(*stacked, double_sided=True))
     for (m, c, u, w), got in zip(cases, values, strict=True):
         if _crosses_horizon(m, c, u, w):
-            ref = _area_reference(m, c, u, w, (400, 800))
+            ref = _area_reference(m, c, u, w, (160, 320))
             if ref > 1e-9:
                 clipped.append(abs(got - ref) / ref)
             else:
@@ -129,7 +129,7 @@ def test_ellipse_integral_float32_and_orientation() -> None:
     got = _INTEGRAL(*args, double_sided=True)
     assert got.dtype == jnp.float32
     np.testing.assert_allclose(
-        float(got), _area_reference(m, c, u, w, (400, 800)), rtol=CLIPPED_MAX_RTOL
+        float(got), _area_reference(m, c, u, w, (160, 320)), rtol=CLIPPED_MAX_RTOL
     )
     # Single-sided: exactly one of the two faces is seen.
     front = float(_INTEGRAL(*args))

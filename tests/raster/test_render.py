@@ -321,7 +321,8 @@ def test_render_batch_rejects_mismatched_batches():
 _SHARDED = textwrap.dedent(
     """
     import os, sys
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    flags = os.environ.get("XLA_FLAGS", "")  # the suite's own, if any
+    os.environ["XLA_FLAGS"] = flags + " --xla_force_host_platform_device_count=4"
     os.environ["JAX_PLATFORMS"] = "cpu"
     import jax, jax.numpy as jnp, numpy as np
     sys.path.insert(0, sys.argv[2])
@@ -356,7 +357,6 @@ def test_sharded_batch_equals_single_device(tmp_path):
     # XLA_FLAGS must be set before JAX starts, hence a subprocess.
     path = write_scene(tmp_path / "s.gltf")
     env = {**os.environ}
-    env.pop("XLA_FLAGS", None)
     result = subprocess.run(
         [sys.executable, "-c", _SHARDED, str(path), str(Path(__file__).parent)],
         capture_output=True,
