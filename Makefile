@@ -32,9 +32,11 @@ JAX_CACHE ?= $(CURDIR)/.cache/jax
 # The test stages compile with XLA's backend (LLVM) optimisation level 0: the
 # suite is compile-bound (small inputs), and -O0 cut its time by 15-25 % on the
 # 2-core CI machine (session 6: 105 -> 79 s on a compile-heavy sample, 137 ->
-# 118 s on fits and Monte Carlo references). Results do not change: XLA CPU does
-# no fast-math at any level, so the tolerances hold. Users and benchmarks keep
-# the default; `make unit TEST_XLA_FLAGS=` runs the suite with it too.
+# 118 s on fits and Monte Carlo references). XLA CPU does no fast-math at any
+# level; results differ from -O2's by float32 rounding (operation order), which
+# only ill-conditioned quantities show (a tiny light's fetch point, see
+# tests/test_ltc_texture.py). Users and benchmarks keep the default; `make unit
+# TEST_XLA_FLAGS=` runs the suite with it too.
 TEST_XLA_FLAGS ?= --xla_backend_optimization_level=0
 CPU := JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$(JAX_CACHE) \
 	JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0.5 XLA_FLAGS="$(TEST_XLA_FLAGS)"

@@ -140,7 +140,10 @@ mirror direction, the zenith or off the plane of incidence, roughness 0.2-1 and
 max 3.2 (a small light far in the tail of a narrow grazing lobe, where the
 radiance is 1e-4 of the peak's). Lights centred on the reflection with ``n.v >=
 0.5``: median 1 %, max 6.4 %. **The issue's 5 % bound is therefore not met
-everywhere** in its region; the tests pin the measured accuracy.
+everywhere** in its region; the tests pin the measured accuracy. With
+:func:`shade_area_light`'s ``shape_correction`` (the lobe-to-LTC ratio at the
+light's mean direction, not in the paper): median 0.4 %, mean 4.5 %, 83 %
+within 5 %, max 0.82; on the reflection with ``n.v >= 0.5`` max 2.8 %.
 
 **Why not 5 %** (issue 6; the 180 lights against a 262144-sample reference,
 relative standard error <= 0.33 %, plus 64 random quads per ``(n.v,
@@ -273,6 +276,11 @@ _TINY_SIN2 = 1e-8
 # Smallest |p_i.z - p_j.z| treated as an edge crossing the horizon: below it the
 # edge lies in the horizon plane and contributes as an unclipped edge.
 _TINY_HEIGHT = 1e-30
+
+# Bounds of the shape correction's ratio t / D (shade_area_light): far outside
+# [1e-3, 1e3] one of the two densities is ~0 at the light's mean direction, where
+# the one-point estimate says nothing.
+_MIN_SHAPE_RATIO = 1e-3
 
 #: Loss of the shipped table (a key of :data:`LOSSES`).
 DEFAULT_LOSS = "chi2"
@@ -1420,7 +1428,7 @@ def ellipse_integral(
 
 
 def _arc_edge_sums(c: Array, u: Array, w: Array, arcs: Array) -> Array:
-    """Edge sums of the polygons through c + u cos t + w sin t over ``arcs``.
+    """Vector edge sums of the polygons through c + u cos t + w sin t over ``arcs``.
 
     ``arcs`` is ``(*batch, k, 2)``: ``(t0, t1)`` per arc. Each polygon takes
     ``_ARC_SEGMENTS`` equal steps in ``t``, closed by the edge from the last point
@@ -1443,16 +1451,20 @@ def _arc_edge_sums(c: Array, u: Array, w: Array, arcs: Array) -> Array:
     ends = jnp.concatenate(
         [jnp.roll(fine, -1, axis=-2), jnp.roll(coarse, -1, axis=-2)], axis=-2
     )
-    e = _edge(starts, ends)
-    fine_sum = jnp.sum(e[..., : m + 1], axis=-1)
-    coarse_sum = jnp.sum(e[..., m + 1 :], axis=-1)
+    e = _edge_vector(starts, ends)
+    fine_sum = jnp.sum(e[..., : m + 1, :], axis=-2)
+    coarse_sum = jnp.sum(e[..., m + 1 :, :], axis=-2)
     return (4.0 * fine_sum - coarse_sum) / 3.0
 
 
 def _ellipse_integral(m: Array, c: Array, u: Array, w: Array, two: Array) -> Array:
+    return _ellipse_vector(m, c, u, w, two)[..., 2]
+
+
+def _ellipse_vector(m: Array, c: Array, u: Array, w: Array, two: Array) -> Array:
+    """Vector form factor (cosine space) of the clipped cone; its ``z`` is ``I``."""
     cp, up, wp = _apply(m, c), _apply(m, u), _apply(m, w)
     length, axis, u_c, w_c, ok = _cone_form_factor(cp, up, wp)
-    f_z = length * axis[..., 2]
     # det M^-1 > 0 keeps orientation: the point is in front iff c'.(u' x w') < 0.
     front = dot(cp, cross(up, wp)) < 0
     # The canonical ellipse crosses the horizon where z(t) = e_z + r cos(t - phi)
@@ -1469,8 +1481,6 @@ def _ellipse_integral(m: Array, c: Array, u: Array, w: Array, two: Array) -> Arr
         jnp.arccos(jnp.where(crossing, x, 0.0)),
         jnp.where(axis[..., 2] >= 0, math.pi, 0.0),
     )
-    # Both arcs' |cos|-weighted form factors (the edge sums' sign depends only on
-    # the turning direction of (u_c, w_c), hence the absolute values).
     arcs = jnp.stack(
         [
             jnp.stack([phi - beta, phi + beta], axis=-1),
@@ -1478,14 +1488,20 @@ def _ellipse_integral(m: Array, c: Array, u: Array, w: Array, two: Array) -> Arr
         ],
         axis=-2,
     )
-    sums = jnp.abs(_arc_edge_sums(axis, u_c, w_c, arcs)) / (2.0 * math.pi)
-    above, below = sums[..., 0], sums[..., 1]
-    # above = F_z + below exactly; blend it with the direct estimate, weighting
-    # each by the share of the other part (module docstring).
-    share = safe_div(above, above + below)
-    value = share * (f_z + below) + (1.0 - share) * above
-    value = jnp.where(ok, jnp.maximum(value, 0.0), 0.0)
-    return jnp.where(front | two, value, jnp.zeros_like(value))
+    sums = _arc_edge_sums(axis, u_c, w_c, arcs) / (2.0 * math.pi)
+    # The sums' sign is the turning direction of (u_c, w_c) about the axis (both
+    # arcs are traversed alike): the whole polygon's sum points along -+axis.
+    turn = jnp.where(dot(sums[..., 0, :] + sums[..., 1, :], axis) < 0, -1.0, 1.0)
+    part_a = sums[..., 0, :] * turn[..., None]  # above the horizon: z >= 0
+    part_b = sums[..., 1, :] * turn[..., None]  # below: z <= 0
+    above, below = jnp.abs(part_a[..., 2]), jnp.abs(part_b[..., 2])
+    # F_A = F - F_B exactly; blend it with the direct estimate, weighting each by
+    # the share of the other part (docstring of ellipse_integral).
+    share = safe_div(above, above + below)[..., None]
+    full = length[..., None] * axis
+    vector = share * (full - part_b) + (1.0 - share) * part_a
+    keep = ok & (front | two) & (vector[..., 2] > 0)
+    return jnp.where(keep[..., None], vector, 0.0)
 
 
 # --------------------------------------------------------------------------------
@@ -1521,28 +1537,24 @@ class AreaLight:
             )
 
 
-_LIGHT_FIELDS = ("corners", "radiance", "double_sided")
+def _register_light(cls: type, fields: tuple[str, ...]) -> None:
+    def flatten(x: Any) -> tuple[list[Any], None]:
+        return [getattr(x, n) for n in fields], None
+
+    def flatten_with_keys(x: Any) -> tuple[list[tuple[Any, Any]], None]:
+        return [(jax.tree_util.GetAttrKey(n), getattr(x, n)) for n in fields], None
+
+    def unflatten(meta: None, children: Any) -> Any:
+        del meta
+        obj: Any = object.__new__(cls)
+        for name, value in zip(fields, children, strict=True):
+            object.__setattr__(obj, name, value)
+        return obj
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
 
 
-def _light_flatten(x: AreaLight) -> tuple[list[Any], None]:
-    return [getattr(x, n) for n in _LIGHT_FIELDS], None
-
-
-def _light_flatten_with_keys(x: AreaLight) -> tuple[list[tuple[Any, Any]], None]:
-    return [(jax.tree_util.GetAttrKey(n), getattr(x, n)) for n in _LIGHT_FIELDS], None
-
-
-def _light_unflatten(meta: None, children: Any) -> AreaLight:
-    del meta
-    obj: Any = object.__new__(AreaLight)
-    for name, value in zip(_LIGHT_FIELDS, children, strict=True):
-        object.__setattr__(obj, name, value)
-    return obj
-
-
-jax.tree_util.register_pytree_with_keys(
-    AreaLight, _light_flatten_with_keys, _light_unflatten, _light_flatten
-)
+_register_light(AreaLight, ("corners", "radiance", "double_sided"))
 
 
 def quad_light(
@@ -1590,23 +1602,6 @@ def quad_light(
         radiance=jnp.broadcast_to(rad, (*batch, 3)),
         double_sided=flag,
     )
-
-
-def _register_light(cls: type, fields: tuple[str, ...]) -> None:
-    def flatten(x: Any) -> tuple[list[Any], None]:
-        return [getattr(x, n) for n in fields], None
-
-    def flatten_with_keys(x: Any) -> tuple[list[tuple[Any, Any]], None]:
-        return [(jax.tree_util.GetAttrKey(n), getattr(x, n)) for n in fields], None
-
-    def unflatten(meta: None, children: Any) -> Any:
-        del meta
-        obj: Any = object.__new__(cls)
-        for name, value in zip(fields, children, strict=True):
-            object.__setattr__(obj, name, value)
-        return obj
-
-    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1841,10 +1836,14 @@ def _sphere_as_disk(c: Array, radius: Array) -> tuple[Array, Array, Array]:
     return c * (1.0 - s2)[..., None], r_disk * t, r_disk * b
 
 
-def _light_integral(
+def _light_vector(
     light: Any, minv: Array, x: Array, t: Array, b: Array, n: Array
 ) -> Array:
-    """The LTC integral over a broadcast light from the point ``x``, frame (t, b, n)."""
+    r"""Cosine-space vector form factor of a broadcast light from ``x`` (frame t b n).
+
+    Clipped to the horizon and oriented so that its ``z`` is the LTC integral
+    :math:`I \ge 0` (zero for a single-sided light seen from behind).
+    """
 
     def local(y: Array) -> Array:
         lead = (Ellipsis,) + (None,) * (y.ndim - t.ndim) + (slice(None),)
@@ -1852,13 +1851,51 @@ def _light_integral(
 
     if isinstance(light, AreaLight):
         corners = local(light.corners - x[..., None, :])
-        return polygon_integral(minv, corners, double_sided=light.double_sided)
+        # Front faces give a negative sum (polygon_integral): F = -sum / (2 pi);
+        # a back face's F is the opposite, and seen only if double-sided.
+        p = _apply(minv[..., None, :], corners)
+        vector = -_clipped_vector_sum(p) / (2.0 * math.pi)
+        front = vector[..., 2] >= 0
+        vector = jnp.where(front[..., None], vector, -vector)
+        return jnp.where((front | light.double_sided)[..., None], vector, 0.0)
     if isinstance(light, DiskLight):
         c = local(light.centre - x)
         u, w = local(light.axis_u), local(light.axis_v)
-        return _ellipse_integral(minv, c, u, w, light.double_sided)
+        return _ellipse_vector(minv, c, u, w, light.double_sided)
     centre, u, w = _sphere_as_disk(local(light.centre - x), light.radius)
-    return _ellipse_integral(minv, centre, u, w, jnp.ones(centre.shape[:-1], bool))
+    return _ellipse_vector(minv, centre, u, w, jnp.ones(centre.shape[:-1], bool))
+
+
+def _light_integral(
+    light: Any, minv: Array, x: Array, t: Array, b: Array, n: Array
+) -> Array:
+    """The LTC integral over a broadcast light from the point ``x``, frame (t, b, n)."""
+    return _light_vector(light, minv, x, t, b, n)[..., 2]
+
+
+def _shape_ratio(minv: Array, vector: Array, mu: Array, pr: Array, e: Array) -> Array:
+    """``t(l*) / D(l*)`` at the light's mean direction ``l* ~ M F``.
+
+    ``t = D_GGX V (n.l) / E`` is the lobe the table fits, ``D`` the LTC; see
+    :func:`shade_area_light` (``shape_correction``).
+    """
+    a, b, c, d = (minv[..., i] for i in range(4))
+    det = a * d - b * c
+    # M = adj(M^-1) / det; the scale does not matter for a direction.
+    m_f = jnp.stack(
+        [
+            d * vector[..., 0] - b * vector[..., 2],
+            det * vector[..., 1],
+            -c * vector[..., 0] + a * vector[..., 2],
+        ],
+        axis=-1,
+    )
+    l_star = safe_normalize(m_f)
+    lobe = _lobe(mu, brdf.perceptual_roughness_to_alpha(pr), l_star)[0]
+    ltc = ltc_density(minv, l_star) * e
+    ok = (ltc > 0) & (lobe > 0)
+    ratio = jnp.where(ok, lobe / jnp.where(ok, ltc, 1.0), 1.0)
+    return jnp.clip(ratio, _MIN_SHAPE_RATIO, 1.0 / _MIN_SHAPE_RATIO)
 
 
 def _f0_with_option_batch(f0: Any, *options: Any) -> Array:
@@ -1891,6 +1928,7 @@ def shade_area_light(
     *,
     f90: Float[ArrayLike, "*#batch 3"] | float = 1.0,
     diffuse_color: Float[ArrayLike, "*#batch 3"] | None = None,
+    shape_correction: bool = False,
 ) -> Float[Array, "*batch 3"]:
     r"""Radiance reflected from an area light, by LTC (Heitz et al. 2016).
 
@@ -1908,6 +1946,26 @@ def shade_area_light(
     frame ``(t, b, n)`` puts ``v`` in its ``xz`` plane. Not included: line
     lights; textured lights are :func:`shade_textured_area_light`.
 
+    **Shape correction** (``shape_correction=True``; not in Heitz et al.). The
+    LTC ``D`` has the shape of the fitted lobe ``t`` only on average, and a small
+    light far in the lobe's tail receives :math:`\int_P D` where the lobe gives
+    :math:`\int_P t`, off by the ratio of the two there. The option multiplies
+    the specular integral by that ratio at the light's LTC-weighted mean
+    direction :math:`l^* \propto M F` (``F`` the clipped light's vector form
+    factor in cosine space), damped by how much of the lobe the light takes,
+
+    .. math:: I' = I\,\Big(\frac{t(l^*)}{D(l^*)}\Big)^{(1 - I)^2},
+
+    which is exact to first order for a small light (:math:`\int_P t \approx
+    t(l^*)\,\Omega`, :math:`I \approx D(l^*)\,\Omega`) and leaves a light that
+    takes the whole lobe (:math:`I \to 1`) as it is. Measured on the 180 quads
+    of ``tests/test_ltc.py`` (roughness and ``n.v`` >= 0.2, 16384-sample
+    reference): median relative error 4.0 % -> 0.6 %, mean 12 % -> 4.6 %, p90 23
+    % -> 12 %, max 3.2 -> 0.82, lights within 5 % 62 % -> 83 %. The exponent is
+    a choice (``1`` gave median 1.2 %, max 0.84; ``1 - I`` 0.8 %, 0.82), not a
+    fit; it costs one lobe evaluation per light and pixel. Off by default until
+    it has been checked in images and gradients as widely as the plain LTC.
+
     Args:
         table: A fitted table (e.g. :func:`shipped_table`).
         light: The light (its batch broadcasts with the shading points').
@@ -1919,6 +1977,8 @@ def shade_area_light(
         f90: RGB reflectance at grazing incidence.
         diffuse_color: Optional Lambertian albedo (``base_color (1 - metallic)``);
             ``None``: specular only.
+        shape_correction: Whether to correct the specular integral by the
+            lobe-to-LTC ratio at the light's mean direction (above).
 
     Returns:
         Outgoing radiance, linear RGB in the light's units.
@@ -1956,17 +2016,22 @@ def shade_area_light(
     mu = jnp.clip(dot(nn, v), 0.0, 1.0)
     minv, e, bias = lookup_ltc(table, mu, pr)
     if diffuse_color is None:
-        spec = _light_integral(light, minv, x, t, b, nn)
+        spec_vector = _light_vector(light, minv, x, t, b, nn)
     else:
         # The specular and the Lambert integral (the identity) as one vmapped
         # integral: one program for both, half the compile time.
         identity = jnp.broadcast_to(
             jnp.asarray([1.0, 0.0, 0.0, 1.0], dtype), minv.shape
         )
-        both = jax.vmap(lambda m: _light_integral(light, m, x, t, b, nn))(
+        both = jax.vmap(lambda m: _light_vector(light, m, x, t, b, nn))(
             jnp.stack([minv, identity])
         )
-        spec, lambert = both[0], both[1]
+        spec_vector, lambert = both[0], both[1][..., 2]
+    spec = spec_vector[..., 2]
+    if shape_correction:
+        ratio = _shape_ratio(minv, spec_vector, mu, pr, e)
+        weight = (1.0 - jnp.clip(spec, 0.0, 1.0)) ** 2
+        spec = spec * jnp.exp(weight * jnp.log(ratio))
     f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
     scale = f0 * (e - bias)[..., None] + f90 * bias[..., None]
     out = light.radiance * scale * spec[..., None]

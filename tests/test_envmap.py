@@ -762,7 +762,11 @@ def _check_monte_carlo_integral(image: np.ndarray, seed: int) -> np.ndarray:
         lum * np.asarray(envmap.equirect_texel_solid_angles(height, dtype=jnp.float64))
     ).sum()
     exact = np.abs(lum_est - lum_int) <= 1e-5 * lum_int
-    assert exact.mean() >= 1.0 - misbinned, exact.mean()
+    # The misbinned fraction is a rate; the count of a finite sample has Poisson
+    # noise (at 1e-5 of 1e5 samples, one sample more than the expected 0.97 was
+    # seen under XLA -O0, whose rounding of the directions differs): three
+    # samples of slack.
+    assert exact.mean() >= 1.0 - misbinned - 3.0 / exact.size, exact.mean()
     return (
         np.abs(estimate - integral) / np.maximum(std, 1e-30) * math.sqrt(MC_NUM_SAMPLES)
     )

@@ -40,6 +40,11 @@ MIRROR_RTOL = 0.08
 # Whole issue region: measured median 4 %, ~60 % of lights within 5 %.
 MEDIAN_RTOL = 0.06
 WITHIN_FRACTION = 0.5
+# With shade_area_light(shape_correction=True): measured median 0.6 %, 83 %
+# within 5 %, max 0.82.
+CORRECTED_MEDIAN_RTOL = 0.015
+CORRECTED_WITHIN_FRACTION = 0.75
+CORRECTED_MAX_RTOL = 1.0
 # The edge integral against float64 area quadrature of the form factor: the
 # quadrature (200^2 nodes on a smooth integrand) is good to ~1e-7; the float32
 # edge sum of 4-5 arcs to ~2e-6 (measured 2.1e-6, about 20 ulp of 0.1).
@@ -381,6 +386,28 @@ def test_acceptance_against_monte_carlo() -> None:
     # The whole region of the issue (measured median 4 %, 60 % within 5 %).
     assert np.median(err) <= MEDIAN_RTOL
     assert np.mean(err <= ACCEPT_RTOL) >= WITHIN_FRACTION
+
+    # The shape correction, against the same reference: measured (8192 samples)
+    # median 0.6 %, max 0.82, 83 % within 5 % (16384 samples: the same).
+    corrected = np.asarray(
+        ltc.shade_area_light(ltc.shipped_table(), light, *args, shape_correction=True)
+    )[:, 0]
+    err_c = np.maximum(np.abs(corrected - want) - MONTE_CARLO_SIGMAS * se, 0.0) / want
+    rel_c = np.abs(corrected - want) / want
+    for name, m in (
+        ("all", np.ones_like(mirror)),
+        ("mirror, n.v >= 0.5", mirror & (mu >= 0.5)),
+    ):
+        print(
+            f"shape-corrected, {name}: mean {rel_c[m].mean():.4f}, median "
+            f"{np.median(rel_c[m]):.4f}, p90 {np.quantile(rel_c[m], 0.9):.4f}, max "
+            f"{rel_c[m].max():.4f}, within 5 %: {np.mean(rel_c[m] <= 0.05):.0%}"
+        )
+    assert np.median(err_c) <= CORRECTED_MEDIAN_RTOL
+    assert np.mean(err_c <= ACCEPT_RTOL) >= CORRECTED_WITHIN_FRACTION
+    assert err_c.max() <= CORRECTED_MAX_RTOL
+    # It improves on the plain LTC where that is worst.
+    assert np.quantile(rel_c, 0.9) < np.quantile(rel, 0.9)
 
 
 # --------------------------------------------------------------------------------

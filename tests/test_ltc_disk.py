@@ -22,7 +22,7 @@ from _tolerances import MONTE_CARLO_SIGMAS
 from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
 
-from jaxpbr import ltc
+from jaxpbr import ltc, sampling
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 1.0])
 
@@ -338,15 +338,27 @@ def test_gradients_finite_at_edge_cases_and_match_differences() -> None:
     def radiance(centre, normal, radius, v, pr):
         # A disk and a sphere of the same centre and radius, in one program: a
         # NaN in either's gradient shows in the sum's.
+        # With the shape correction for the disk (and for a quad of the same
+        # place and size: its vector form factor is the polygon's).
         disk = ltc.disk_light(centre, normal, radius, jnp.ones(3))
         sphere = ltc.sphere_light(centre, radius, jnp.ones(3))
+        tu, tv = sampling.orthonormal_basis(normal)
+        quad = ltc.quad_light(centre, 2 * radius * tu, 2 * radius * tv, jnp.ones(3))
         out = [
             ltc.shade_area_light(
-                table, light, jnp.zeros(3), n, v, pr, f0, diffuse_color=f0
+                table,
+                light,
+                jnp.zeros(3),
+                n,
+                v,
+                pr,
+                f0,
+                diffuse_color=f0,
+                shape_correction=corrected,
             )
-            for light in (disk, sphere)
+            for light, corrected in ((disk, True), (sphere, False), (quad, True))
         ]
-        return jnp.sum(out[0] + out[1])
+        return jnp.sum(out[0] + out[1] + out[2])
 
     up, down = jnp.array([0.0, 0.0, 1.0]), jnp.array([0.0, 0.0, -1.0])
     side = jnp.array([1.0, 0.0, 0.0])

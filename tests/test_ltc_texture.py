@@ -327,7 +327,11 @@ def test_fetch_point_lies_on_the_light() -> None:
         p = ltc._apply(m[:, None, :], light.corners)
         integral = np.asarray(ltc.polygon_integral(m, light.corners, double_sided=True))
         uv, _ = jax.jit(lt._fetch_coordinates, static_argnums=1)(p, 1.0)
-        uv = np.asarray(uv)[integral > 1e-6]
+        # Lights of integral >= 1e-4 (angular size >~ 0.02): for smaller ones
+        # the edge sum's direction is ill-conditioned in float32 (terms of size
+        # theta cancel to theta^2), and the fetch point moves by up to a fifth of
+        # the light with the rounding of the compiled program (seen at XLA -O0).
+        uv = np.asarray(uv)[integral > 1e-4]
         assert uv.shape[0] > count // 4
         assert np.all((uv > -UV_ATOL) & (uv < 1 + UV_ATOL)), (uv.min(), uv.max())
 
