@@ -356,7 +356,7 @@ def _fetch_coordinates(
     r"""Fetch point ``(u, v)`` (unclamped) and level ``lambda`` for the quad ``p``.
 
     ``p`` is the light in the LTC's cosine space (any scale). ``texel_scale`` is
-    :math:`\sqrt{W H}` of the texture. ``f``: :func:`_clipped_vector_sum` of
+    :math:`\sqrt{W H}` of the texture. ``f``: :func:`jaxpbr.ltc._clipped_vector_sum` of
     ``p`` if already computed. Derivations in the module docstring.
     """
     p0 = p[..., 0, :]
