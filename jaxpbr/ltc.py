@@ -1069,7 +1069,7 @@ def _edge_vector(a: Array, b: Array) -> Array:
 
     Scale-invariant in ``a`` and ``b``; unit vectors keep the Taylor threshold
     meaningful. Summed over a closed polygon it is ``2 pi`` times the (negated,
-    for a front face) vector form factor; its ``z`` is :func:`_edge`.
+    for a front face) vector form factor.
     """
     a = safe_normalize(a)
     b = safe_normalize(b)
@@ -1085,11 +1085,6 @@ def _edge_vector(a: Array, b: Array) -> Array:
     small = jnp.where(c > 0, 1.0 / c_safe, math.pi / math.sqrt(_TINY_SIN2))
     ratio = jnp.where(ok, jnp.arctan2(s, c) / s, small)
     return ratio[..., None] * axb
-
-
-def _edge(a: Array, b: Array) -> Array:
-    """``theta (a x b)_z / |a x b|``: the ``z`` of :func:`_edge_vector`."""
-    return _edge_vector(a, b)[..., 2]
 
 
 def _clipped_vector_sum(p: Array) -> Array:
@@ -1120,7 +1115,7 @@ def _clipped_vector_sum(p: Array) -> Array:
 
 
 def _clipped_edge_sum(p: Array) -> Array:
-    """Sum of ``_edge`` over the polygon ``p`` clipped to ``z >= 0``."""
+    """``z`` of :func:`_clipped_vector_sum` (the clipped polygon's edge sum)."""
     return _clipped_vector_sum(p)[..., 2]
 
 
@@ -1434,7 +1429,7 @@ def _arc_edge_sums(c: Array, u: Array, w: Array, arcs: Array) -> Array:
     ``_ARC_SEGMENTS`` equal steps in ``t``, closed by the edge from the last point
     to the first, and is Richardson-extrapolated with the polygon of every other
     vertex (the inscribed polygon's error is O(h^2) in the step). All edges of
-    all polygons go through one :func:`_edge` call (one small program to
+    all polygons go through one :func:`_edge_vector` call (one small program to
     compile, not four).
     """
     m = _ARC_SEGMENTS
@@ -1864,13 +1859,6 @@ def _light_vector(
         return _ellipse_vector(minv, c, u, w, light.double_sided)
     centre, u, w = _sphere_as_disk(local(light.centre - x), light.radius)
     return _ellipse_vector(minv, centre, u, w, jnp.ones(centre.shape[:-1], bool))
-
-
-def _light_integral(
-    light: Any, minv: Array, x: Array, t: Array, b: Array, n: Array
-) -> Array:
-    """The LTC integral over a broadcast light from the point ``x``, frame (t, b, n)."""
-    return _light_vector(light, minv, x, t, b, n)[..., 2]
 
 
 def _shape_ratio(minv: Array, vector: Array, mu: Array, pr: Array, e: Array) -> Array:

@@ -513,14 +513,6 @@ def _shade_environment(
     return out * env.intensity
 
 
-# Rank of one light's first field, per area-light type (the batch axis is extra).
-_AREA_LIGHT_RANK = {
-    ltc.AreaLight: ("corners", 2),
-    ltc.DiskLight: ("centre", 1),
-    ltc.SphereLight: ("centre", 1),
-}
-
-
 def _area_light_groups(area_lights: Any) -> list[Any]:
     """``area_lights`` as a list of light batches, each with one batch axis."""
     if area_lights is None:
@@ -535,7 +527,8 @@ def _area_light_groups(area_lights: Any) -> list[Any]:
                 f"area_lights must be one of {names} or a list of them, got "
                 f"{type(group).__name__}"
             )
-        field, rank = _AREA_LIGHT_RANK[type(group)]
+        # The first field and its rank without the batch axis (corners: 2).
+        field, rank = next(iter(ltc._LIGHT_TRAILING[type(group)].items()))
         shape = jnp.shape(getattr(group, field))
         if len(shape) != rank + 1:
             raise ValueError(
