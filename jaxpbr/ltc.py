@@ -277,10 +277,18 @@ _TINY_SIN2 = 1e-8
 # edge lies in the horizon plane and contributes as an unclipped edge.
 _TINY_HEIGHT = 1e-30
 
-# Bounds of the shape correction's ratio t / D (shade_area_light): far outside
-# [1e-3, 1e3] one of the two densities is ~0 at the light's mean direction, where
-# the one-point estimate says nothing.
-_MIN_SHAPE_RATIO = 1e-3
+# Bounds of the shape correction's ratio t / D (shade_area_light): the ratio is 0
+# where the light's mean direction is below the horizon (t = 0); the bounds keep
+# its logarithm finite.
+_MIN_SHAPE_RATIO = 1e-6
+
+# Fraction of the clamped cosine in the shape correction's density, (1 - eps) D +
+# eps cos / pi (both integrate to 1): the LTC's support is a tilted hemisphere,
+# and the lobe's mass outside it (<= 0.3 % of the lobe, but up to 6 % of a small
+# light's integral in the tail) is reached only through the cosine. Measured on
+# the acceptance quads (16 x 16 cells): max error 6.1 % (eps 0), 2.6 % (0.01),
+# 3.4 % (0.05); one cell: 0.82, 0.57, 0.40 (median 0.5 %, 0.6 %, 1.1 %).
+_SHAPE_MIXTURE = 0.01
 
 #: Loss of the shipped table (a key of :data:`LOSSES`).
 DEFAULT_LOSS = "chi2"
@@ -991,7 +999,10 @@ def shipped_table() -> LTCTable:
         >>> shipped_table().size
         64
     """
-    return load_ltc(_SHIPPED, size=DEFAULT_SIZE, dtype=jnp.float32)
+    # Eager even when first called inside a jit trace: the cache would otherwise
+    # keep the trace's tracers (a leak at the next call).
+    with jax.ensure_compile_time_eval():
+        return load_ltc(_SHIPPED, size=DEFAULT_SIZE, dtype=jnp.float32)
 
 
 # --------------------------------------------------------------------------------
@@ -1861,12 +1872,8 @@ def _light_vector(
     return _ellipse_vector(minv, centre, u, w, jnp.ones(centre.shape[:-1], bool))
 
 
-def _shape_ratio(minv: Array, vector: Array, mu: Array, pr: Array, e: Array) -> Array:
-    """``t(l*) / D(l*)`` at the light's mean direction ``l* ~ M F``.
-
-    ``t = D_GGX V (n.l) / E`` is the lobe the table fits, ``D`` the LTC; see
-    :func:`shade_area_light` (``shape_correction``).
-    """
+def _mean_direction(minv: Array, vector: Array) -> Array:
+    """``l* ~ M F``: the direction of a cosine-space vector form factor ``F``."""
     a, b, c, d = (minv[..., i] for i in range(4))
     det = a * d - b * c
     # M = adj(M^-1) / det; the scale does not matter for a direction.
@@ -1878,12 +1885,130 @@ def _shape_ratio(minv: Array, vector: Array, mu: Array, pr: Array, e: Array) -> 
         ],
         axis=-1,
     )
-    l_star = safe_normalize(m_f)
-    lobe = _lobe(mu, brdf.perceptual_roughness_to_alpha(pr), l_star)[0]
-    ltc = ltc_density(minv, l_star) * e
-    ok = (ltc > 0) & (lobe > 0)
-    ratio = jnp.where(ok, lobe / jnp.where(ok, ltc, 1.0), 1.0)
-    return jnp.clip(ratio, _MIN_SHAPE_RATIO, 1.0 / _MIN_SHAPE_RATIO)
+    return safe_normalize(m_f)
+
+
+def _shape_corrected(
+    minv: Array,
+    spec: Array,
+    cosine: Array,
+    mu: Array,
+    pr: Array,
+    e: Array,
+    bias: Array,
+) -> tuple[Array, Array]:
+    r"""The shape-corrected specular integral and its Fresnel weight.
+
+    ``spec`` and ``cosine`` are the cells' vector form factors ``(..., cells,
+    3)`` under ``M^{-1}`` and the identity. Each cell's integral of the mixture
+    :math:`D_m = (1 - \epsilon) D + \epsilon \cos / \pi` is multiplied by
+    :math:`r = t / (E D_m)` at the cell's mean direction, damped as
+    :math:`r^{(1 - I)^2}`, and weighted by the Fresnel factor there, lerped
+    to the table's mean ``B / E`` by the same damping; see
+    :func:`shade_area_light`. Returns ``(sum_j J_j, sum_j J_j g_j)`` in the units
+    of :math:`\int D`.
+    """
+    eps = _SHAPE_MIXTURE
+    lead = (Ellipsis, None)
+    minv_c, mu_c, e_c = minv[..., None, :], mu[lead], e[lead]
+    alpha = brdf.perceptual_roughness_to_alpha(pr)[lead]
+    i_spec, i_cos = spec[..., 2], cosine[..., 2]
+    i_mix = (1.0 - eps) * i_spec + eps * i_cos
+    # The mixture's mean direction: the components' mean directions, weighted.
+    l_star = safe_normalize(
+        (1.0 - eps) * i_spec[..., None] * _mean_direction(minv_c, spec)
+        + (eps * i_cos)[..., None] * safe_normalize(cosine)
+    )
+    lobe, lobe_fresnel = _lobe(mu_c, alpha, l_star)
+    density = e_c * (
+        (1.0 - eps) * ltc_density(minv_c, l_star)
+        + eps * jnp.maximum(l_star[..., 2], 0.0) / math.pi
+    )
+    ok = density > 0
+    ratio = jnp.where(ok, lobe / jnp.where(ok, density, 1.0), 1.0)
+    ratio = jnp.clip(ratio, _MIN_SHAPE_RATIO, 1.0 / _MIN_SHAPE_RATIO)
+    weight = (1.0 - jnp.clip(i_mix, 0.0, 1.0)) ** 2
+    cells = i_mix * jnp.exp(weight * jnp.log(ratio))
+    # Fresnel factor (1 - v.h)^5 of the cell's direction, and the table's mean.
+    f_point = jnp.where(lobe > 0, lobe_fresnel / jnp.where(lobe > 0, lobe, 1.0), 0.0)
+    f_mean = (bias / jnp.where(e > 0, e, jnp.ones_like(e)))[lead]
+    fresnel = (1.0 - weight) * f_mean + weight * f_point
+    return jnp.sum(cells, axis=-1), jnp.sum(cells * fresnel, axis=-1)
+
+
+def _polygon_cells(corners: Array, subdivisions: int) -> Array:
+    """A convex polygon ``(..., k, 3)`` split into cells ``(..., cells, m, 3)``.
+
+    A quad is split bilinearly into ``subdivisions^2`` quads (planar and convex
+    for a planar convex quad); any other polygon into the fan of triangles
+    around its vertex centroid, each split into ``subdivisions^2`` triangles.
+    The cells keep the polygon's orientation.
+    """
+    s = subdivisions
+    k = corners.shape[-2]
+    g = np.arange(s + 1) / s
+    if k == 4:
+        u, w = np.meshgrid(g, g, indexing="ij")
+        weights = np.stack(
+            [(1 - u) * (1 - w), u * (1 - w), u * w, (1 - u) * w], axis=-1
+        )  # (s+1, s+1, 4)
+        pts = jnp.einsum("ijk,...kc->...ijc", weights, corners)
+        cells = jnp.stack(
+            [
+                pts[..., :-1, :-1, :],
+                pts[..., 1:, :-1, :],
+                pts[..., 1:, 1:, :],
+                pts[..., :-1, 1:, :],
+            ],
+            axis=-2,
+        )
+        return cells.reshape(*corners.shape[:-2], s * s, 4, 3)
+    centre = jnp.mean(corners, axis=-2, keepdims=True)
+    a = jnp.broadcast_to(centre, corners.shape)
+    b, c = corners, jnp.roll(corners, -1, axis=-2)
+    # Barycentric grid of each fan triangle (a, b, c): "up" and "down" triangles.
+    tris = []
+    for i in range(s):
+        for j in range(s - i):
+            tris.append(((i, j), (i + 1, j), (i, j + 1)))
+            if i + j < s - 1:
+                tris.append(((i + 1, j), (i + 1, j + 1), (i, j + 1)))
+    bary = np.array(
+        [[[1 - (i + j) / s, i / s, j / s] for i, j in t] for t in tris]
+    )  # (s^2, 3, 3)
+    tri = jnp.stack([a, b, c], axis=-2)  # (..., k, 3 vertices, 3)
+    cells = jnp.einsum("tvw,...kwc->...ktvc", bary, tri)
+    return cells.reshape(*corners.shape[:-2], k * s * s, 3, 3)
+
+
+def _cell_vectors(
+    light: Any,
+    minv: Array,
+    x: Array,
+    t: Array,
+    b: Array,
+    n: Array,
+    subdivisions: int,
+) -> Array:
+    """:func:`_light_vector` per cell, ``(..., cells, 3)`` (one cell: the light)."""
+    if subdivisions == 1:
+        return _light_vector(light, minv, x, t, b, n)[..., None, :]
+    cells = _polygon_cells(light.corners, subdivisions)
+    cell_light: Any = object.__new__(AreaLight)
+    object.__setattr__(cell_light, "corners", cells)
+    object.__setattr__(
+        cell_light,
+        "radiance",
+        jnp.broadcast_to(light.radiance[..., None, :], (*cells.shape[:-2], 3)),
+    )
+    object.__setattr__(
+        cell_light,
+        "double_sided",
+        jnp.broadcast_to(light.double_sided[..., None], cells.shape[:-2]),
+    )
+
+    # A cell axis of length 1 on the shading point's arrays broadcasts against it.
+    return _light_vector(cell_light, *(y[..., None, :] for y in (minv, x, t, b, n)))
 
 
 def _f0_with_option_batch(f0: Any, *options: Any) -> Array:
@@ -1898,11 +2023,32 @@ def _f0_with_option_batch(f0: Any, *options: Any) -> Array:
     return jnp.broadcast_to(f0, (*jnp.broadcast_shapes(*shapes), f0.shape[-1]))
 
 
-def _check_shading_inputs(light: Any, perceptual_roughness: ArrayLike) -> None:
+def _check_shading_inputs(
+    light: Any,
+    perceptual_roughness: ArrayLike,
+    shape_correction: bool = False,
+    subdivisions: int = 1,
+) -> None:
     if not isinstance(light, LIGHT_TYPES):
         names = ", ".join(t.__name__ for t in LIGHT_TYPES)
         raise ValueError(f"light must be one of {names}, got {type(light).__name__}")
     _checked_unit("perceptual_roughness", perceptual_roughness)
+    if (
+        isinstance(subdivisions, bool)
+        or not isinstance(subdivisions, (int, np.integer))
+        or subdivisions < 1
+    ):
+        raise ValueError(f"subdivisions must be an integer >= 1, got {subdivisions!r}")
+    if subdivisions > 1 and not shape_correction:
+        raise ValueError(
+            "subdivisions > 1 needs shape_correction=True (the plain LTC integral "
+            "of the cells is the light's)"
+        )
+    if subdivisions > 1 and not isinstance(light, AreaLight):
+        raise ValueError(
+            f"subdivisions > 1 needs a polygon light (AreaLight), got "
+            f"{type(light).__name__}"
+        )
 
 
 def shade_area_light(
@@ -1917,6 +2063,7 @@ def shade_area_light(
     f90: Float[ArrayLike, "*#batch 3"] | float = 1.0,
     diffuse_color: Float[ArrayLike, "*#batch 3"] | None = None,
     shape_correction: bool = False,
+    subdivisions: int = 1,
 ) -> Float[Array, "*batch 3"]:
     r"""Radiance reflected from an area light, by LTC (Heitz et al. 2016).
 
@@ -1935,24 +2082,44 @@ def shade_area_light(
     lights; textured lights are :func:`shade_textured_area_light`.
 
     **Shape correction** (``shape_correction=True``; not in Heitz et al.). The
-    LTC ``D`` has the shape of the fitted lobe ``t`` only on average, and a small
-    light far in the lobe's tail receives :math:`\int_P D` where the lobe gives
-    :math:`\int_P t`, off by the ratio of the two there. The option multiplies
-    the specular integral by that ratio at the light's LTC-weighted mean
-    direction :math:`l^* \propto M F` (``F`` the clipped light's vector form
-    factor in cosine space), damped by how much of the lobe the light takes,
+    LTC ``D`` has the shape of the fitted lobe ``t`` only on average, and a light
+    far in the lobe's tail receives :math:`\int_P D` where the lobe gives
+    :math:`\int_P t`, off by their ratio there. The option splits the light into
+    cells (``subdivisions`` per edge: ``subdivisions^2`` bilinear cells of a quad,
+    or as many per fan triangle of another polygon; a disk or a sphere is one
+    cell) and multiplies each cell's integral by the ratio at the cell's mean
+    direction :math:`l^* \propto M F` (``F`` its vector form factor in cosine
+    space), damped by how much of the lobe the cell takes:
 
-    .. math:: I' = I\,\Big(\frac{t(l^*)}{D(l^*)}\Big)^{(1 - I)^2},
+    .. math:: I' = \sum_j I_j\,\Big(\frac{t(l^*_j)}{E\,D_m(l^*_j)}\Big)^{(1 - I_j)^2},
+       \qquad D_m = (1 - \epsilon) D + \epsilon\,\frac{\cos}{\pi},
 
-    which is exact to first order for a small light (:math:`\int_P t \approx
-    t(l^*)\,\Omega`, :math:`I \approx D(l^*)\,\Omega`) and leaves a light that
-    takes the whole lobe (:math:`I \to 1`) as it is. Measured on the 180 quads
-    of ``tests/test_ltc.py`` (roughness and ``n.v`` >= 0.2, 16384-sample
-    reference): median relative error 4.0 % -> 0.6 %, mean 12 % -> 4.6 %, p90 23
-    % -> 12 %, max 3.2 -> 0.82, lights within 5 % 62 % -> 83 %. The exponent is
-    a choice (``1`` gave median 1.2 %, max 0.84; ``1 - I`` 0.8 %, 0.82), not a
-    fit; it costs one lobe evaluation per light and pixel. Off by default until
-    it has been checked in images and gradients as widely as the plain LTC.
+    with :math:`I_j = \int_{P_j} D_m`. Each term is exact to first order for a
+    small cell (:math:`\int_{P_j} t \approx t(l^*)\,\Omega_j`, :math:`I_j
+    \approx E D_m(l^*)\,\Omega_j`), so the sum converges to the lobe's integral
+    over the light as the cells shrink; a light that takes the whole lobe
+    (:math:`I \to 1`) is left as it is. The mixture (:math:`\epsilon = 0.01`)
+    reaches the lobe where the LTC is zero: its support is a tilted hemisphere.
+    The Fresnel factor is evaluated the same way, at each cell's direction
+    (lerped to the table's mean ``B / E`` by the same damping), so dielectrics
+    converge too. Measured on the 180 quads of ``tests/test_ltc.py`` (roughness
+    and ``n.v`` >= 0.2, 65536-sample reference, ``f0 = 1``):
+
+    ============  ======  ======  ======  ======  ==========
+    subdivisions  median  mean    p90     max     within 5 %
+    ============  ======  ======  ======  ======  ==========
+    plain LTC     4.1 %   12 %    23 %    3.2     61 %
+    1             0.64 %  3.7 %   9.4 %   0.57    85 %
+    2             0.19 %  1.2 %   2.0 %   0.22    92 %
+    4             0.12 %  0.54 %  1.2 %   0.10    97 %
+    8             0.09 %  0.25 %  0.45 %  4.8 %   100 %
+    16            0.08 %  0.15 %  0.34 %  2.6 %   100 %
+    ============  ======  ======  ======  ======  ==========
+
+    For a dielectric (``f0 = 0.04``) the plain LTC's mean Fresnel is off by up to
+    33x for lights away from the peak; corrected with 8 and 16 cells per edge:
+    max 9.8 % and 5.9 %, 99 % within 5 %. The cost is two integrals (the LTC's
+    and the cosine's) and one lobe evaluation per cell.
 
     Args:
         table: A fitted table (e.g. :func:`shipped_table`).
@@ -1966,14 +2133,19 @@ def shade_area_light(
         diffuse_color: Optional Lambertian albedo (``base_color (1 - metallic)``);
             ``None``: specular only.
         shape_correction: Whether to correct the specular integral by the
-            lobe-to-LTC ratio at the light's mean direction (above).
+            lobe-to-LTC ratio at the mean direction of each cell (above).
+        subdivisions: Cells per edge of a polygon light for the shape
+            correction (``>= 1``; above 1 only with ``shape_correction`` and an
+            :class:`AreaLight`). Static: each value compiles its own program.
 
     Returns:
         Outgoing radiance, linear RGB in the light's units.
 
     Raises:
-        ValueError: If ``light`` is not one of :data:`LIGHT_TYPES` or the
-            roughness is outside ``[0, 1]`` (concrete inputs).
+        ValueError: If ``light`` is not one of :data:`LIGHT_TYPES`, the
+            roughness is outside ``[0, 1]`` (concrete inputs), or
+            ``subdivisions`` is not an integer >= 1 or is above 1 without
+            ``shape_correction`` or for a disk or sphere.
 
     Gradient contract:
         Differentiable in the light's geometry (corners; centre, semi-diameters;
@@ -1995,7 +2167,7 @@ def shade_area_light(
         >>> round(float(rgb[0]), 3)
         0.227
     """
-    _check_shading_inputs(light, perceptual_roughness)
+    _check_shading_inputs(light, perceptual_roughness, shape_correction, subdivisions)
     f0 = _f0_with_option_batch(f0, f90, diffuse_color)
     light, x, n, v, pr, f0, dtype = _broadcast_inputs(
         light, position, n, v, perceptual_roughness, f0
@@ -2003,26 +2175,30 @@ def shade_area_light(
     t, b, nn = _frame(n, v)
     mu = jnp.clip(dot(nn, v), 0.0, 1.0)
     minv, e, bias = lookup_ltc(table, mu, pr)
-    if diffuse_color is None:
-        spec_vector = _light_vector(light, minv, x, t, b, nn)
+    f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
+    lambert = jnp.zeros_like(mu)
+    if diffuse_color is None and not shape_correction:
+        spec = _light_vector(light, minv, x, t, b, nn)[..., 2]
     else:
-        # The specular and the Lambert integral (the identity) as one vmapped
-        # integral: one program for both, half the compile time.
+        # The specular and the cosine integral (the identity: Lambert's, and the
+        # correction's mixture) as one vmapped integral: one program for both,
+        # half the compile time.
         identity = jnp.broadcast_to(
             jnp.asarray([1.0, 0.0, 0.0, 1.0], dtype), minv.shape
         )
-        both = jax.vmap(lambda m: _light_vector(light, m, x, t, b, nn))(
+        both = jax.vmap(lambda m: _cell_vectors(light, m, x, t, b, nn, subdivisions))(
             jnp.stack([minv, identity])
         )
-        spec_vector, lambert = both[0], both[1][..., 2]
-    spec = spec_vector[..., 2]
+        lambert = jnp.sum(both[1][..., 2], axis=-1)
+        spec = jnp.sum(both[0][..., 2], axis=-1)
     if shape_correction:
-        ratio = _shape_ratio(minv, spec_vector, mu, pr, e)
-        weight = (1.0 - jnp.clip(spec, 0.0, 1.0)) ** 2
-        spec = spec * jnp.exp(weight * jnp.log(ratio))
-    f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
-    scale = f0 * (e - bias)[..., None] + f90 * bias[..., None]
-    out = light.radiance * scale * spec[..., None]
+        spec, spec_fresnel = _shape_corrected(minv, both[0], both[1], mu, pr, e, bias)
+        scale = e[..., None] * (
+            f0 * spec[..., None] + (f90 - f0) * spec_fresnel[..., None]
+        )
+    else:
+        scale = (f0 * (e - bias)[..., None] + f90 * bias[..., None]) * spec[..., None]
+    out = light.radiance * scale
     if diffuse_color is not None:
         albedo = jnp.broadcast_to(jnp.asarray(diffuse_color, dtype), f0.shape)
         out = out + light.radiance * albedo * lambert[..., None]

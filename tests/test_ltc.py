@@ -14,6 +14,7 @@ estimate comes from one jitted call over all configurations.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 
@@ -29,22 +30,27 @@ from jaxpbr import ltc
 IDENTITY = np.array([1.0, 0.0, 0.0, 1.0])
 
 # Acceptance: the issue asks for LTC within 5 % of the Monte Carlo reference for
-# roughness >= 0.2 and n.v >= 0.2 over light sizes and placements. The fitted
-# table does NOT meet that everywhere (an LTC cannot take the shape of the GGX
-# lobe's tail at grazing views; see docs and the notebook): the bounds below are
-# the measured accuracy plus a margin, so that a regression fails.
+# roughness >= 0.2 and n.v >= 0.2 over light sizes and placements. The plain LTC
+# of the fitted table does NOT meet that everywhere (an LTC cannot take the
+# shape of the GGX lobe's tail at grazing views; see the module docstring and
+# notebook 05): its bounds below are the measured accuracy plus a margin, so that
+# a regression fails. The shape correction with 16 cells per edge meets it.
 ACCEPT_RTOL = 0.05
-ACCEPT_SAMPLES = 8192
+# 65536 samples: relative standard error <= 0.65 % (measured), 1.5 s on 2 cores.
+ACCEPT_SAMPLES = 65536
 # Lights centred on the reflection direction, n.v >= 0.5: measured max 6.6 %.
 MIRROR_RTOL = 0.08
 # Whole issue region: measured median 4 %, ~60 % of lights within 5 %.
 MEDIAN_RTOL = 0.06
 WITHIN_FRACTION = 0.5
-# With shade_area_light(shape_correction=True): measured median 0.6 %, 83 %
-# within 5 %, max 0.82.
-CORRECTED_MEDIAN_RTOL = 0.015
-CORRECTED_WITHIN_FRACTION = 0.75
-CORRECTED_MAX_RTOL = 1.0
+# With shade_area_light(shape_correction=True), one cell: measured median 0.64 %,
+# 85 % within 5 %, max 0.57.
+CORRECTED_MEDIAN_RTOL = 0.01
+CORRECTED_WITHIN_FRACTION = 0.8
+CORRECTED_MAX_RTOL = 0.7
+# With 8 cells per edge: measured max 4.8 % (3.8 % beyond 5 sigma of the
+# reference); with 16, max 2.6 %: the issue's bound, for every light.
+SUBDIVIDED_MAX_RTOL = ACCEPT_RTOL
 # The edge integral against float64 area quadrature of the form factor: the
 # quadrature (200^2 nodes on a smooth integrand) is good to ~1e-7; the float32
 # edge sum of 4-5 arcs to ~2e-6 (measured 2.1e-6, about 20 ulp of 0.1).
@@ -202,6 +208,14 @@ def _scene(batch: tuple[int, ...]) -> tuple[ltc.AreaLight, tuple[jax.Array, ...]
 
 
 _SHADE = jax.jit(ltc.shade_area_light)
+_SHADE_CORRECTED = {
+    cells: jax.jit(
+        functools.partial(
+            ltc.shade_area_light, shape_correction=True, subdivisions=cells
+        )
+    )
+    for cells in (8, 16)
+}
 
 
 def test_shade_jit_vmap_and_batch_shapes() -> None:
@@ -387,8 +401,7 @@ def test_acceptance_against_monte_carlo() -> None:
     assert np.median(err) <= MEDIAN_RTOL
     assert np.mean(err <= ACCEPT_RTOL) >= WITHIN_FRACTION
 
-    # The shape correction, against the same reference: measured (8192 samples)
-    # median 0.6 %, max 0.82, 83 % within 5 % (16384 samples: the same).
+    # The shape correction (one cell), against the same reference.
     corrected = np.asarray(
         ltc.shade_area_light(ltc.shipped_table(), light, *args, shape_correction=True)
     )[:, 0]
@@ -408,6 +421,22 @@ def test_acceptance_against_monte_carlo() -> None:
     assert err_c.max() <= CORRECTED_MAX_RTOL
     # It improves on the plain LTC where that is worst.
     assert np.quantile(rel_c, 0.9) < np.quantile(rel, 0.9)
+
+    # Cells: the issue's 5 % for every light (16 per edge, raw relative error)
+    # and beyond the reference's uncertainty (8 per edge).
+    for cells in (8, 16):
+        sub = np.asarray(_SHADE_CORRECTED[cells](ltc.shipped_table(), light, *args))[
+            :, 0
+        ]
+        err_s = np.maximum(np.abs(sub - want) - MONTE_CARLO_SIGMAS * se, 0.0) / want
+        rel_s = np.abs(sub - want) / want
+        print(
+            f"{cells} x {cells} cells: mean {rel_s.mean():.4f}, median "
+            f"{np.median(rel_s):.4f}, p90 {np.quantile(rel_s, 0.9):.4f}, max "
+            f"{rel_s.max():.4f}, within 5 %: {np.mean(rel_s <= 0.05):.0%}"
+        )
+        assert err_s.max() <= SUBDIVIDED_MAX_RTOL
+    assert rel_s.max() <= SUBDIVIDED_MAX_RTOL
 
 
 # --------------------------------------------------------------------------------
@@ -436,6 +465,21 @@ def test_save_load_round_trip_and_stale(tmp_path: object) -> None:
         np.savez(f"{tmp_path}/old.npz", **data)
         with pytest.raises(ValueError, match=key):
             ltc.load_ltc(f"{tmp_path}/old.npz")
+
+
+def test_shipped_table_first_loaded_inside_jit() -> None:
+    # The cached table, first requested inside a trace, holds arrays, not that
+    # trace's tracers (which would leak into every later call).
+    ltc.shipped_table.cache_clear()
+    try:
+        first = jax.jit(lambda mu: ltc.lookup_ltc(ltc.shipped_table(), mu, 0.5)[1])
+        value = first(jnp.asarray(0.7))
+        table = ltc.shipped_table()
+        assert all(isinstance(a, jax.Array) for a in jax.tree.leaves(table))
+        assert not any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(table))
+        np.testing.assert_allclose(value, ltc.lookup_ltc(table, 0.7, 0.5)[1], rtol=1e-6)
+    finally:
+        ltc.shipped_table.cache_clear()
 
 
 def test_refit_reproduces_shipped_cells() -> None:

@@ -547,6 +547,7 @@ def shade_gbuffer(
     light_visibility: Float[ArrayLike, "num_lights *#batch height width"] | None = None,
     area_lights: AreaLights | None = None,
     ltc_table: ltc.LTCTable | None = None,
+    area_light_cells: int | None = None,
     environment: Environment | None = None,
     background: Float[ArrayLike, "*#background 3"] | None = None,
     multiple_scattering: str = "kulla_conty2017",
@@ -584,6 +585,11 @@ def shade_gbuffer(
         area_lights: Area lights (:data:`jaxpbr.ltc.LIGHT_TYPES`), each with one
             batch axis, or a list of such batches (e.g. quads and spheres).
         ltc_table: The LTC table (default :func:`jaxpbr.ltc.shipped_table`).
+        area_light_cells: ``None``: the plain LTC; an integer ``k >= 1``: its
+            shape correction with ``k`` cells per edge of polygon lights (disks
+            and spheres: one cell; :func:`jaxpbr.ltc.shade_area_light`'s
+            ``shape_correction`` and ``subdivisions``; ``k = 8`` is within 5 %
+            of Monte Carlo on the tests' lights, at about 50x the plain cost).
         environment: Image-based lighting.
         background: Radiance of the background pixels (broadcasting against
             the image, e.g. one RGB colour).
@@ -680,6 +686,15 @@ def shade_gbuffer(
         out, _ = jax.lax.scan(add_light, out, (lights, vis))
 
     groups = _area_light_groups(area_lights)
+    if area_light_cells is not None and (
+        isinstance(area_light_cells, bool)
+        or not isinstance(area_light_cells, int)
+        or area_light_cells < 1
+    ):
+        raise ValueError(
+            f"area_light_cells must be None or an integer >= 1, got "
+            f"{area_light_cells!r}"
+        )
     if groups:
         lut = ltc.shipped_table() if ltc_table is None else ltc_table
         base = _base_layer(m)
@@ -689,7 +704,7 @@ def shade_gbuffer(
         f90 = jnp.broadcast_to(diel_f90 * (1.0 - metallic) + metallic, f0.shape)
         diffuse = base.base_color * (1.0 - metallic)
 
-        def add_area(acc: Array, light: Any) -> tuple[Array, None]:
+        def add_area(cells: int, acc: Array, light: Any) -> tuple[Array, None]:
             radiance = ltc.shade_area_light(
                 lut,
                 light,
@@ -700,11 +715,17 @@ def shade_gbuffer(
                 f0,
                 f90=f90,
                 diffuse_color=diffuse,
+                shape_correction=area_light_cells is not None,
+                subdivisions=cells,
             )
             return acc + radiance.astype(dtype), None
 
         for group in groups:
-            out, _ = jax.lax.scan(add_area, out, group)
+            cells = 1
+            if isinstance(group, ltc.AreaLight) and area_light_cells is not None:
+                cells = area_light_cells
+            step = functools.partial(add_area, cells)
+            out, _ = jax.lax.scan(step, out, group)
 
     if environment is not None:
         out = out + _shade_environment(
@@ -999,6 +1020,7 @@ def render_scene(
     lights: gltf.Lights | None = None,
     shadows: shadow.ShadowMap | None = None,
     area_lights: AreaLights | None = None,
+    area_light_cells: int | None = None,
     environment: Environment | None = None,
     background: Float[ArrayLike, "*#background 3"] | None = None,
     multiple_scattering: str = "kulla_conty2017",
@@ -1025,6 +1047,7 @@ def render_scene(
         shadows: Their shadow maps from :func:`shadow_maps`; ``None`` =
             unshadowed.
         area_lights: Area lights, as for :func:`shade_gbuffer`.
+        area_light_cells: Their shape correction, as for :func:`shade_gbuffer`.
         environment: Image-based lighting (:func:`prepare_environment`).
         background: RGB radiance behind the geometry (default: the
             environment, or black).
@@ -1078,6 +1101,7 @@ def render_scene(
         lights=lights,
         light_visibility=shadowed,
         area_lights=area_lights,
+        area_light_cells=area_light_cells,
         environment=environment,
         background=background,
         multiple_scattering=multiple_scattering,

@@ -314,6 +314,36 @@ def test_mixed_area_light_types_add():
         deferred.shade_gbuffer(g, v, material=m, area_lights=sphere)
 
 
+def test_area_light_cells_pass_the_shape_correction_through():
+    # area_light_cells = k shades quads with k x k corrected cells and round
+    # lights with one corrected cell, as shade_area_light does light by light.
+    n = _hemisphere_normals()[None]
+    g = _gbuffer(np.zeros((1, 6, 3)), n)
+    m = brdf.MetallicRoughnessMaterial([0.5, 0.5, 0.5], 0.0, 0.5)
+    v = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0]), (1, 6, 3))
+    quad = ltc.quad_light(
+        jnp.array([0.0, 2.0, 0.0]),
+        jnp.array([1.0, 0.0, 0.0]),
+        jnp.array([0.0, 0.0, 1.0]),
+        jnp.full(3, 4.0),
+    )
+    sphere = ltc.sphere_light(jnp.array([-1.0, 1.5, 0.5]), 0.3, jnp.full(3, 3.0))
+    lights = [jax.tree.map(lambda x: x[None], a) for a in (quad, sphere)]
+    got = deferred.shade_gbuffer(
+        g, v, material=m, area_lights=lights, area_light_cells=3
+    )
+    args = (g.position, g.normal, v, 0.5, jnp.full(3, 0.04))
+    kw = {"diffuse_color": jnp.full(3, 0.5), "shape_correction": True}
+    table = ltc.shipped_table()
+    want = ltc.shade_area_light(table, quad, *args, **kw, subdivisions=3)
+    want = want + ltc.shade_area_light(table, sphere, *args, **kw)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-7)
+    plain = deferred.shade_gbuffer(g, v, material=m, area_lights=lights)
+    assert not np.allclose(got, plain, rtol=1e-3)
+    with pytest.raises((ValueError, TypeCheckError), match="area_light_cells"):
+        deferred.shade_gbuffer(g, v, material=m, area_lights=lights, area_light_cells=0)
+
+
 def test_jit_equals_eager_and_vmap_over_light_sets():
     n = _hemisphere_normals()
     g = _gbuffer(np.zeros((2, 6, 3)), np.broadcast_to(n, (2, 6, 3)))
