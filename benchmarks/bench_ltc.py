@@ -15,7 +15,9 @@ Two measurements, each beside a baseline measured in the same run:
   float32), run on ``--numpy-rows`` rows and scaled to the full image;
 * **shapes**: the same G-buffer under a disk, a sphere (``ellipse_integral``)
   and a textured quad (``shade_textured_area_light``, a 64 x 64 texture) at the
-  quad's place, each against the quad's time in the same run.
+  quad's place, each against the quad's time in the same run;
+* **corrected**: the quad with ``shape_correction=True`` and ``--cells`` cells
+  per edge (``subdivisions``; default 1, 4 and 8), against the quad's time.
 
 Each runs in its own process (spawn) so that its peak resident memory is its own.
 Printed: best time, first call (for JAX: tracing and compilation included, so
@@ -27,6 +29,7 @@ Run: ``python benchmarks/bench_ltc.py [--size 64] [--skip-fit]``.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import multiprocessing as mp
@@ -265,6 +268,15 @@ def _run(impl: str, args: argparse.Namespace, queue: mp.Queue) -> None:
                     return jitted(a[0], a[1], tex, *a[2:])
 
                 light = quad
+            elif impl.startswith("shade-corrected-"):
+                shade = jax.jit(
+                    functools.partial(
+                        ltc.shade_area_light,
+                        shape_correction=True,
+                        subdivisions=int(impl.rsplit("-", 1)[1]),
+                    )
+                )
+                light = quad
             else:
                 shade = jax.jit(ltc.shade_area_light)
                 light = lights[impl]
@@ -272,7 +284,8 @@ def _run(impl: str, args: argparse.Namespace, queue: mp.Queue) -> None:
             out = jax.block_until_ready(shade(table, light, *args_j))
             first = time.perf_counter() - t0
             times = []
-            for _ in range(_REPEATS):
+            repeats = 1 if impl.startswith("shade-corrected-") else _REPEATS
+            for _ in range(repeats):
                 t0 = time.perf_counter()
                 jax.block_until_ready(shade(table, light, *args_j))
                 times.append(time.perf_counter() - t0)
@@ -308,6 +321,9 @@ def main() -> None:
     parser.add_argument("--nm-cells", type=int, default=8)
     parser.add_argument("--numpy-rows", type=int, default=128)
     parser.add_argument("--skip-fit", action="store_true")
+    parser.add_argument(
+        "--cells", default="1,4,8", help="cells per edge of the corrected quad"
+    )
     args = parser.parse_args()
     ctx = mp.get_context("spawn")
     import jax
@@ -318,6 +334,8 @@ def main() -> None:
     )
     impls = ["shade-numpy", "shade-jaxpbr", "shade-disk", "shade-sphere"]
     impls += ["shade-textured"]
+    corrected = [f"shade-corrected-{int(c)}" for c in args.cells.split(",") if c]
+    impls += corrected
     if not args.skip_fit:
         impls += ["fit-nelder-mead", "fit-jaxpbr"]
     results = {}
@@ -348,10 +366,10 @@ def main() -> None:
         f"{args.numpy_rows} rows), ratio numpy / jaxpbr = {shade_ratio:.1f}x"
     )
     quad_s = results["shade-jaxpbr"]["best_s"]
-    for name in ("shade-disk", "shade-sphere", "shade-textured"):
+    for name in ("shade-disk", "shade-sphere", "shade-textured", *corrected):
         r = results[name]
         print(
-            f"    {name[6:]:>8} light: {pixels / r['best_s'] / 1e6:.1f} M px/s, "
+            f"    {name[6:]:>8} light: {pixels / r['best_s'] / 1e6:.2f} M px/s, "
             f"{r['best_s'] / quad_s:.1f}x the quad's time (same run)"
         )
     a = np.load("/tmp/bench_ltc_numpy.npy")

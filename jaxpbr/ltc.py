@@ -136,18 +136,20 @@ surfaces, where the GGX lobe's long asymmetric tail has no LTC shape (L1 error
 median 0.066, max 0.30 over roughness and ``n.v >= 0.2``). Against the Monte
 Carlo reference, over quads of edge 0.3, 1 and 3 at distance 2 centred on the
 mirror direction, the zenith or off the plane of incidence, roughness 0.2-1 and
-``n.v`` 0.2-1 (180 lights): median relative error 4.2 %, 59 % within 5 %,
+``n.v`` 0.2-1 (180 lights): median relative error 4.1 %, 61 % within 5 %,
 max 3.2 (a small light far in the tail of a narrow grazing lobe, where the
 radiance is 1e-4 of the peak's). Lights centred on the reflection with ``n.v >=
-0.5``: median 1 %, max 6.4 %. **The issue's 5 % bound is therefore not met
-everywhere** in its region; the tests pin the measured accuracy. With
+0.5``: median 1 %, max 6.5 %. **The plain LTC does not meet the issue's 5 %
+bound everywhere** in its region; the tests pin its measured accuracy. With
 :func:`shade_area_light`'s ``shape_correction`` (the lobe-to-LTC ratio at the
-light's mean direction, not in the paper): median 0.4 %, mean 4.5 %, 83 %
-within 5 %, max 0.82; on the reflection with ``n.v >= 0.5`` max 2.8 %.
+mean direction of each of ``subdivisions^2`` cells of the light, not in the
+paper): one cell, median 0.64 %, 85 % within 5 %, max 0.57; 8 cells per edge,
+max 4.8 %, and 16, max 2.6 %: **every light within 5 %** (table in
+:func:`shade_area_light`).
 
-**Why not 5 %** (issue 6; the 180 lights against a 262144-sample reference,
-relative standard error <= 0.33 %, plus 64 random quads per ``(n.v,
-roughness)``). Neither the lookup nor the solver is the cause: cells re-fitted
+**Why the plain LTC is not within 5 %** (issue 6; the 180 lights against a
+262144-sample reference, relative standard error <= 0.33 %, plus 64 random
+quads per ``(n.v, roughness)``). Neither the lookup nor the solver is the cause: cells re-fitted
 at each light's exact ``(n.v, roughness)`` give the table's numbers (mean 12.0
 %, max 3.13; ``E`` within 2.5e-4), and 12 random restarts lower the loss of 2 of
 20 cells by <= 4 % without changing any light's error. The LTC's shape is: the
@@ -162,7 +164,9 @@ lobe are within the bound: :math:`\int_P t \ge 0.1` at ``n.v >= 0.8`` or
 :math:`\ge 0.3` at ``n.v >= 0.5``: max 5.0 % and 3.2 %. These numbers are for
 ``f0 = f90 = 1``; for a dielectric (``f0 = 0.04``) the Fresnel split (the lobe's
 mean Fresnel applied to every light) adds its own error where a light's
-half-vectors are far from the peak's (median 4 %, max 7.3x over the 180 lights).
+half-vectors are far from the peak's (session 7, 65536-sample reference: median
+6.8 %, max 33x over the 180 lights; the shape correction evaluates the Fresnel
+factor per cell: 16 cells per edge, max 4.9 % beyond the reference's noise).
 
 **Disk and sphere lights** (:class:`DiskLight`, :class:`SphereLight`). A linear
 map sends a disk (an ellipse) to an ellipse, so the LTC integral over a disk is
@@ -1897,118 +1901,140 @@ def _shape_corrected(
     e: Array,
     bias: Array,
 ) -> tuple[Array, Array]:
-    r"""The shape-corrected specular integral and its Fresnel weight.
+    r"""One cell's shape-corrected specular integral and Fresnel-weighted one.
 
-    ``spec`` and ``cosine`` are the cells' vector form factors ``(..., cells,
-    3)`` under ``M^{-1}`` and the identity. Each cell's integral of the mixture
-    :math:`D_m = (1 - \epsilon) D + \epsilon \cos / \pi` is multiplied by
-    :math:`r = t / (E D_m)` at the cell's mean direction, damped as
-    :math:`r^{(1 - I)^2}`, and weighted by the Fresnel factor there, lerped
-    to the table's mean ``B / E`` by the same damping; see
-    :func:`shade_area_light`. Returns ``(sum_j J_j, sum_j J_j g_j)`` in the units
-    of :math:`\int D`.
+    ``spec`` and ``cosine`` are the cell's vector form factors under ``M^{-1}``
+    and the identity. The cell's integral of the mixture :math:`D_m = (1 -
+    \epsilon) D + \epsilon \cos / \pi` is multiplied by :math:`r = t / (E D_m)`
+    at the cell's mean direction, damped as :math:`r^{(1 - I)^2}`, and weighted
+    by the Fresnel factor there, lerped to the table's mean ``B / E`` by the same
+    damping; see :func:`shade_area_light`. Returns ``(J, J g)`` in the units of
+    :math:`\int D`.
     """
     eps = _SHAPE_MIXTURE
-    lead = (Ellipsis, None)
-    minv_c, mu_c, e_c = minv[..., None, :], mu[lead], e[lead]
-    alpha = brdf.perceptual_roughness_to_alpha(pr)[lead]
+    alpha = brdf.perceptual_roughness_to_alpha(pr)
     i_spec, i_cos = spec[..., 2], cosine[..., 2]
     i_mix = (1.0 - eps) * i_spec + eps * i_cos
     # The mixture's mean direction: the components' mean directions, weighted.
     l_star = safe_normalize(
-        (1.0 - eps) * i_spec[..., None] * _mean_direction(minv_c, spec)
+        (1.0 - eps) * i_spec[..., None] * _mean_direction(minv, spec)
         + (eps * i_cos)[..., None] * safe_normalize(cosine)
     )
-    lobe, lobe_fresnel = _lobe(mu_c, alpha, l_star)
-    density = e_c * (
-        (1.0 - eps) * ltc_density(minv_c, l_star)
+    lobe, lobe_fresnel = _lobe(mu, alpha, l_star)
+    density = e * (
+        (1.0 - eps) * ltc_density(minv, l_star)
         + eps * jnp.maximum(l_star[..., 2], 0.0) / math.pi
     )
     ok = density > 0
     ratio = jnp.where(ok, lobe / jnp.where(ok, density, 1.0), 1.0)
     ratio = jnp.clip(ratio, _MIN_SHAPE_RATIO, 1.0 / _MIN_SHAPE_RATIO)
     weight = (1.0 - jnp.clip(i_mix, 0.0, 1.0)) ** 2
-    cells = i_mix * jnp.exp(weight * jnp.log(ratio))
+    cell = i_mix * jnp.exp(weight * jnp.log(ratio))
     # Fresnel factor (1 - v.h)^5 of the cell's direction, and the table's mean.
     f_point = jnp.where(lobe > 0, lobe_fresnel / jnp.where(lobe > 0, lobe, 1.0), 0.0)
-    f_mean = (bias / jnp.where(e > 0, e, jnp.ones_like(e)))[lead]
+    f_mean = bias / jnp.where(e > 0, e, jnp.ones_like(e))
     fresnel = (1.0 - weight) * f_mean + weight * f_point
-    return jnp.sum(cells, axis=-1), jnp.sum(cells * fresnel, axis=-1)
+    return cell, cell * fresnel
 
 
-def _polygon_cells(corners: Array, subdivisions: int) -> Array:
-    """A convex polygon ``(..., k, 3)`` split into cells ``(..., cells, m, 3)``.
+@functools.cache
+def _cell_weights(num_corners: int, subdivisions: int) -> np.ndarray:
+    """Each cell's corners as weights of the polygon's, ``(cells, m, num_corners)``.
 
     A quad is split bilinearly into ``subdivisions^2`` quads (planar and convex
     for a planar convex quad); any other polygon into the fan of triangles
-    around its vertex centroid, each split into ``subdivisions^2`` triangles.
-    The cells keep the polygon's orientation.
+    around its vertex centroid, each split into ``subdivisions^2`` triangles
+    ("up" and "down" ones of a barycentric grid). The cells keep the polygon's
+    orientation and tile it.
     """
-    s = subdivisions
-    k = corners.shape[-2]
-    g = np.arange(s + 1) / s
+    s, k = subdivisions, num_corners
     if k == 4:
-        u, w = np.meshgrid(g, g, indexing="ij")
-        weights = np.stack(
-            [(1 - u) * (1 - w), u * (1 - w), u * w, (1 - u) * w], axis=-1
-        )  # (s+1, s+1, 4)
-        pts = jnp.einsum("ijk,...kc->...ijc", weights, corners)
-        cells = jnp.stack(
-            [
-                pts[..., :-1, :-1, :],
-                pts[..., 1:, :-1, :],
-                pts[..., 1:, 1:, :],
-                pts[..., :-1, 1:, :],
-            ],
-            axis=-2,
-        )
-        return cells.reshape(*corners.shape[:-2], s * s, 4, 3)
-    centre = jnp.mean(corners, axis=-2, keepdims=True)
-    a = jnp.broadcast_to(centre, corners.shape)
-    b, c = corners, jnp.roll(corners, -1, axis=-2)
-    # Barycentric grid of each fan triangle (a, b, c): "up" and "down" triangles.
+        g = np.arange(s + 1) / s
+
+        def point(i: int, j: int) -> list[float]:
+            u, w = g[i], g[j]
+            return [(1 - u) * (1 - w), u * (1 - w), u * w, (1 - u) * w]
+
+        cells = [
+            [point(i, j), point(i + 1, j), point(i + 1, j + 1), point(i, j + 1)]
+            for i in range(s)
+            for j in range(s)
+        ]
+        return np.asarray(cells, np.float64)
     tris = []
     for i in range(s):
         for j in range(s - i):
             tris.append(((i, j), (i + 1, j), (i, j + 1)))
             if i + j < s - 1:
                 tris.append(((i + 1, j), (i + 1, j + 1), (i, j + 1)))
-    bary = np.array(
-        [[[1 - (i + j) / s, i / s, j / s] for i, j in t] for t in tris]
-    )  # (s^2, 3, 3)
-    tri = jnp.stack([a, b, c], axis=-2)  # (..., k, 3 vertices, 3)
-    cells = jnp.einsum("tvw,...kwc->...ktvc", bary, tri)
-    return cells.reshape(*corners.shape[:-2], k * s * s, 3, 3)
+    out = []
+    for f in range(k):
+        # Fan triangle (centroid, corner f, corner f + 1).
+        for tri in tris:
+            rows = []
+            for i, j in tri:
+                row = np.full(k, (1 - (i + j) / s) / k)
+                row[f] += i / s
+                row[(f + 1) % k] += j / s
+                rows.append(row)
+            out.append(rows)
+    return np.asarray(out, np.float64)
 
 
-def _cell_vectors(
+def _polygon_cells(corners: Array, subdivisions: int) -> Array:
+    """A convex polygon ``(..., k, 3)`` split into cells ``(..., cells, m, 3)``."""
+    weights = _cell_weights(corners.shape[-2], subdivisions)
+    return jnp.einsum("cmk,...kx->...cmx", weights.astype(corners.dtype), corners)
+
+
+def _corrected_sums(
     light: Any,
     minv: Array,
     x: Array,
     t: Array,
     b: Array,
     n: Array,
+    mu: Array,
+    pr: Array,
+    e: Array,
+    bias: Array,
     subdivisions: int,
-) -> Array:
-    """:func:`_light_vector` per cell, ``(..., cells, 3)`` (one cell: the light)."""
-    if subdivisions == 1:
-        return _light_vector(light, minv, x, t, b, n)[..., None, :]
-    cells = _polygon_cells(light.corners, subdivisions)
-    cell_light: Any = object.__new__(AreaLight)
-    object.__setattr__(cell_light, "corners", cells)
-    object.__setattr__(
-        cell_light,
-        "radiance",
-        jnp.broadcast_to(light.radiance[..., None, :], (*cells.shape[:-2], 3)),
-    )
-    object.__setattr__(
-        cell_light,
-        "double_sided",
-        jnp.broadcast_to(light.double_sided[..., None], cells.shape[:-2]),
-    )
+) -> tuple[Array, Array, Array]:
+    """Sums over the light's cells of ``(J, J g, Lambert)``.
 
-    # A cell axis of length 1 on the shading point's arrays broadcasts against it.
-    return _light_vector(cell_light, *(y[..., None, :] for y in (minv, x, t, b, n)))
+    The cells are made and shaded one at a time in a ``lax.scan`` whose step is
+    rematerialised in the backward pass: memory of one cell, not of all.
+    """
+    identity = jnp.broadcast_to(jnp.asarray([1.0, 0.0, 0.0, 1.0], x.dtype), minv.shape)
+    both_minv = jnp.stack([minv, identity])
+
+    def terms(cell: Any) -> tuple[Array, Array, Array]:
+        # The specular and the cosine integral as one vmapped integral.
+        both = jax.vmap(lambda m: _light_vector(cell, m, x, t, b, n))(both_minv)
+        j, jg = _shape_corrected(minv, both[0], both[1], mu, pr, e, bias)
+        return j, jg, both[1][..., 2]
+
+    if subdivisions == 1:
+        return terms(light)
+    weights = _cell_weights(light.corners.shape[-2], subdivisions)
+
+    def step(
+        acc: tuple[Array, Array, Array], w: Array
+    ) -> tuple[tuple[Array, Array, Array], None]:
+        cell: Any = object.__new__(AreaLight)
+        object.__setattr__(
+            cell, "corners", jnp.einsum("mk,...kx->...mx", w, light.corners)
+        )
+        object.__setattr__(cell, "radiance", light.radiance)
+        object.__setattr__(cell, "double_sided", light.double_sided)
+        out = terms(cell)
+        return (acc[0] + out[0], acc[1] + out[1], acc[2] + out[2]), None
+
+    zero = jnp.zeros_like(mu)
+    sums, _ = jax.lax.scan(
+        jax.checkpoint(step), (zero, zero, zero), jnp.asarray(weights, x.dtype)
+    )
+    return sums
 
 
 def _f0_with_option_batch(f0: Any, *options: Any) -> Array:
@@ -2176,27 +2202,27 @@ def shade_area_light(
     mu = jnp.clip(dot(nn, v), 0.0, 1.0)
     minv, e, bias = lookup_ltc(table, mu, pr)
     f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
-    lambert = jnp.zeros_like(mu)
-    if diffuse_color is None and not shape_correction:
-        spec = _light_vector(light, minv, x, t, b, nn)[..., 2]
-    else:
-        # The specular and the cosine integral (the identity: Lambert's, and the
-        # correction's mixture) as one vmapped integral: one program for both,
-        # half the compile time.
-        identity = jnp.broadcast_to(
-            jnp.asarray([1.0, 0.0, 0.0, 1.0], dtype), minv.shape
-        )
-        both = jax.vmap(lambda m: _cell_vectors(light, m, x, t, b, nn, subdivisions))(
-            jnp.stack([minv, identity])
-        )
-        lambert = jnp.sum(both[1][..., 2], axis=-1)
-        spec = jnp.sum(both[0][..., 2], axis=-1)
     if shape_correction:
-        spec, spec_fresnel = _shape_corrected(minv, both[0], both[1], mu, pr, e, bias)
+        spec, spec_fresnel, lambert = _corrected_sums(
+            light, minv, x, t, b, nn, mu, pr, e, bias, subdivisions
+        )
         scale = e[..., None] * (
             f0 * spec[..., None] + (f90 - f0) * spec_fresnel[..., None]
         )
     else:
+        if diffuse_color is None:
+            spec = _light_vector(light, minv, x, t, b, nn)[..., 2]
+            lambert = jnp.zeros_like(mu)
+        else:
+            # The specular and the Lambert integral (the identity) as one
+            # vmapped integral: one program for both, half the compile time.
+            identity = jnp.broadcast_to(
+                jnp.asarray([1.0, 0.0, 0.0, 1.0], dtype), minv.shape
+            )
+            both = jax.vmap(lambda m: _light_vector(light, m, x, t, b, nn))(
+                jnp.stack([minv, identity])
+            )
+            spec, lambert = both[0][..., 2], both[1][..., 2]
         scale = (f0 * (e - bias)[..., None] + f90 * bias[..., None]) * spec[..., None]
     out = light.radiance * scale
     if diffuse_color is not None:

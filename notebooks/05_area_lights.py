@@ -177,6 +177,42 @@ fig.tight_layout()
 plt.show()
 
 # %% [markdown]
+# ## 3b. The shape correction, cell by cell
+#
+# `shade_area_light(..., shape_correction=True, subdivisions=k)` splits each quad
+# into `k x k` cells and multiplies each cell's LTC integral by the ratio of the
+# GGX lobe to the LTC at the cell's mean direction (damped for cells that take
+# most of the lobe; the LTC is mixed with 1 % of the clamped cosine so the lobe
+# outside its tilted support is reached). The sum converges to the lobe's integral
+# over the light: the error distribution over the same configurations, plain and
+# corrected, against the same Monte Carlo reference (whose own noise is the floor
+# of the curves at small sizes).
+
+# %%
+cell_counts = (1, 4) if SMALL else (1, 2, 4, 8, 16)
+errors = {"plain LTC": rel}
+for k in cell_counts:
+    shade_k = jax.jit(
+        lambda *a, k=k: ltc.shade_area_light(*a, shape_correction=True, subdivisions=k)
+    )
+    out_k = np.asarray(shade_k(table, light, *args))[:, 0]
+    errors[f"{k} x {k} cells"] = np.abs(out_k - want) / want
+fig, ax = plt.subplots(figsize=(7, 3.5))
+for name, e in errors.items():
+    ax.plot(np.sort(e), np.linspace(0, 1, len(e)), label=name)
+    print(
+        f"{name:>14}: median {np.median(e):.4f}, p90 {np.quantile(e, 0.9):.4f}, "
+        f"max {e.max():.4f}, within 5 %: {np.mean(e <= 0.05):.0%}"
+    )
+ax.axvline(0.05, color="k", lw=0.8, ls="--")
+ax.set_xscale("log")
+ax.set_xlabel("|LTC - MC| / MC")
+ax.set_ylabel("fraction of lights")
+ax.legend()
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
 # ## 4. A plane lit by a quad light
 #
 # A rough metal plane (roughness varying left to right from 0.2 to 0.8), viewed
