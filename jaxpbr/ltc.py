@@ -148,25 +148,26 @@ max 4.8 %, and 16, max 2.6 %: **every light within 5 %** (table in
 :func:`shade_area_light`).
 
 **Why the plain LTC is not within 5 %** (issue 6; the 180 lights against a
-262144-sample reference, relative standard error <= 0.33 %, plus 64 random
-quads per ``(n.v, roughness)``). Neither the lookup nor the solver is the cause: cells re-fitted
-at each light's exact ``(n.v, roughness)`` give the table's numbers (mean 12.0
-%, max 3.13; ``E`` within 2.5e-4), and 12 random restarts lower the loss of 2 of
-20 cells by <= 4 % without changing any light's error. The LTC's shape is: the
-matrix fitted directly to the integrals of the 9 lights of one ``(n.v,
-roughness)`` still misses one by 11-23 % at ``n.v = 0.2`` (roughness 0.2-0.75),
-and where it fits them (``n.v >= 0.5``: 98 % within 5 %) it is an over-fit, with
-median 9 % on the random quads of the same cells (this fit: 3.6 %). Other losses
-(L2, L3, weighted log-ratio of the densities, the log-ratio of integrals over
-random quads) move error between the tail and the peak without improving the
-mean, median, p90 and max together. Lights that receive a large part of the
-lobe are within the bound: :math:`\int_P t \ge 0.1` at ``n.v >= 0.8`` or
-:math:`\ge 0.3` at ``n.v >= 0.5``: max 5.0 % and 3.2 %. These numbers are for
-``f0 = f90 = 1``; for a dielectric (``f0 = 0.04``) the Fresnel split (the lobe's
-mean Fresnel applied to every light) adds its own error where a light's
-half-vectors are far from the peak's (session 7, 65536-sample reference: median
-6.8 %, max 33x over the 180 lights; the shape correction evaluates the Fresnel
-factor per cell: 16 cells per edge, max 4.9 % beyond the reference's noise).
+262144-sample reference, relative standard error <= 0.33 %, plus 64 random quads
+per ``(n.v, roughness)``). Neither the lookup nor the solver is the cause: cells
+re-fitted at each light's exact ``(n.v, roughness)`` give the table's numbers
+(mean 12.0 %, max 3.13; ``E`` within 2.5e-4), and 12 random restarts lower the
+loss of 2 of 20 cells by <= 4 % without changing any light's error. The LTC's
+shape is: the matrix fitted directly to the integrals of the 9 lights of one
+``(n.v, roughness)`` still misses one by 11-23 % at ``n.v = 0.2`` (roughness
+0.2-0.75), and where it fits them (``n.v >= 0.5``: 98 % within 5 %) it is an
+over-fit, with median 9 % on the random quads of the same cells (this fit: 3.6
+%). Other losses (L2, L3, weighted log-ratio of the densities, the log-ratio of
+integrals over random quads) move error between the tail and the peak without
+improving the mean, median, p90 and max together. Lights that receive a large
+part of the lobe are within the bound: :math:`\int_P t \ge 0.1` at ``n.v >=
+0.8`` or :math:`\ge 0.3` at ``n.v >= 0.5``: max 5.0 % and 3.2 %. These numbers
+are for ``f0 = f90 = 1``; for a dielectric (``f0 = 0.04``) the Fresnel split
+(the lobe's mean Fresnel applied to every light) adds its own error where a
+light's half-vectors are far from the peak's (session 7, 65536-sample reference:
+median 6.8 %, max 33x over the 180 lights; the shape correction evaluates the
+Fresnel factor per cell: 16 cells per edge, max 4.9 % beyond the reference's
+noise).
 
 **Disk and sphere lights** (:class:`DiskLight`, :class:`SphereLight`). A linear
 map sends a disk (an ellipse) to an ellipse, so the LTC integral over a disk is
