@@ -1106,6 +1106,9 @@ def load_gltf(
         if light is not None:
             if not isinstance(light, int) or not 0 <= light < len(light_defs):
                 raise f._fail(f"nodes[{index}] uses KHR_lights_punctual light {light}")
+            problem = _light_problem(light_defs[light])
+            if problem:
+                raise f._fail(f"KHR_lights_punctual lights[{light}]: {problem}")
             lights_out.append(_light(light_defs[light], world))
         for child in node.get("children") or []:
             visit(child, world, depth + 1)
@@ -1357,6 +1360,45 @@ def _camera(
     proj[2, 2], proj[2, 3] = (fa + n) / (n - fa), 2.0 * fa * n / (n - fa)
     proj[3, 2] = -1.0
     return view, proj, True
+
+
+def _light_problem(light: Any) -> str | None:
+    """What makes a KHR_lights_punctual light invalid (the extension's schema)."""
+    if not isinstance(light, dict):
+        return f"expected an object, got {type(light).__name__}"
+    if light.get("type") not in LIGHT_TYPES:
+        return f"unknown light type {light.get('type')!r}"
+
+    def number(d: dict[str, Any], key: str, default: float) -> float | None:
+        v = _val(d, key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return None
+        return float(v)
+
+    color = _val(light, "color", [1.0, 1.0, 1.0])
+    if (
+        not isinstance(color, list)
+        or len(color) != 3
+        or not all(isinstance(c, (int, float)) and 0 <= c <= 1 for c in color)
+    ):
+        return f"color must be 3 numbers in [0, 1], got {color!r}"
+    intensity = number(light, "intensity", 1.0)
+    if intensity is None or not intensity >= 0:
+        return f"intensity must be a number >= 0, got {light.get('intensity')!r}"
+    rng = number(light, "range", math.inf)
+    if rng is None or not rng > 0:
+        return f"range must be a number > 0 when given, got {light.get('range')!r}"
+    if light["type"] == "spot":
+        spot = light.get("spot") or {}
+        inner = number(spot, "innerConeAngle", 0.0)
+        outer = number(spot, "outerConeAngle", math.pi / 4)
+        if inner is None or outer is None or not 0 <= inner < outer <= math.pi / 2:
+            return (
+                "spot cone angles must satisfy 0 <= innerConeAngle < "
+                f"outerConeAngle <= pi/2, got {spot.get('innerConeAngle')!r}, "
+                f"{spot.get('outerConeAngle')!r}"
+            )
+    return None
 
 
 def _light(light: dict[str, Any], world: np.ndarray) -> dict[str, Any]:

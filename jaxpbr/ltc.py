@@ -145,7 +145,8 @@ bound everywhere** in its region; the tests pin its measured accuracy. With
 mean direction of each of ``subdivisions^2`` cells of the light, not in the
 paper): one cell, median 0.64 %, 85 % within 5 %, max 0.57; 8 cells per edge,
 max 4.8 %, and 16, max 2.6 %: **every light within 5 %** (table in
-:func:`shade_area_light`).
+:func:`shade_area_light`). Disks and spheres as polar cells: 4 rings of 16
+cells, max 1.7 % over 40 of each.
 
 **Why the plain LTC is not within 5 %** (issue 6; the 180 lights against a
 262144-sample reference, relative standard error <= 0.33 %, plus 64 random quads
@@ -1982,6 +1983,30 @@ def _cell_weights(num_corners: int, subdivisions: int) -> np.ndarray:
     return np.asarray(out, np.float64)
 
 
+@functools.cache
+def _disk_cell_weights(subdivisions: int) -> np.ndarray:
+    """Polar cells of a disk, ``(4 s^2, 4, 3)`` weights of (centre, c + u, c + w).
+
+    ``s`` rings of equal width times ``4 s`` sectors; the corners lie on the
+    disk (the innermost cells are triangles, their fourth corner repeating the
+    centre), counter-clockwise around ``u x w``.
+    """
+    s = subdivisions
+    radii = np.arange(s + 1) / s
+    angles = 2.0 * math.pi * np.arange(4 * s + 1) / (4 * s)
+
+    def point(i: int, j: int) -> list[float]:
+        a, b = radii[i] * math.cos(angles[j]), radii[i] * math.sin(angles[j])
+        return [1.0 - a - b, a, b]
+
+    cells = [
+        [point(i, j), point(i + 1, j), point(i + 1, j + 1), point(i, j + 1)]
+        for i in range(s)
+        for j in range(4 * s)
+    ]
+    return np.asarray(cells, np.float64)
+
+
 def _polygon_cells(corners: Array, subdivisions: int) -> Array:
     """A convex polygon ``(..., k, 3)`` split into cells ``(..., cells, m, 3)``."""
     weights = _cell_weights(corners.shape[-2], subdivisions)
@@ -2017,25 +2042,51 @@ def _corrected_sums(
 
     if subdivisions == 1:
         return terms(light)
-    weights = _cell_weights(light.corners.shape[-2], subdivisions)
+    if isinstance(light, AreaLight):
+        basis, double = light.corners, light.double_sided
+        weights = _cell_weights(basis.shape[-2], subdivisions)
+    else:
+        # A disk (or a sphere's disk of tangency from x) as polar cells of the
+        # basis (centre, centre + u, centre + w), their sum rescaled below to
+        # the exact integral of the disk.
+        if isinstance(light, DiskLight):
+            centre, u, w = light.centre, light.axis_u, light.axis_v
+            double = light.double_sided
+        else:
+            rel, u, w = _sphere_as_disk(light.centre - x, light.radius)
+            centre = x + rel
+            double = jnp.ones(centre.shape[:-1], bool)
+        basis = jnp.stack([centre, centre + u, centre + w], axis=-2)
+        weights = _disk_cell_weights(subdivisions)
 
-    def step(
-        acc: tuple[Array, Array, Array], w: Array
-    ) -> tuple[tuple[Array, Array, Array], None]:
+    def step(acc: tuple[Array, ...], wt: Array) -> tuple[tuple[Array, ...], None]:
         cell: Any = object.__new__(AreaLight)
-        object.__setattr__(
-            cell, "corners", jnp.einsum("mk,...kx->...mx", w, light.corners)
-        )
+        object.__setattr__(cell, "corners", jnp.einsum("mk,...kx->...mx", wt, basis))
         object.__setattr__(cell, "radiance", light.radiance)
-        object.__setattr__(cell, "double_sided", light.double_sided)
-        out = terms(cell)
-        return (acc[0] + out[0], acc[1] + out[1], acc[2] + out[2]), None
+        object.__setattr__(cell, "double_sided", double)
+        both = jax.vmap(lambda m: _light_vector(cell, m, x, t, b, n))(both_minv)
+        j, jg = _shape_corrected(minv, both[0], both[1], mu, pr, e, bias)
+        i_mix = (1.0 - _SHAPE_MIXTURE) * both[0][..., 2] + _SHAPE_MIXTURE * both[1][
+            ..., 2
+        ]
+        out = (j, jg, both[1][..., 2], i_mix)
+        return tuple(a + o for a, o in zip(acc, out, strict=True)), None
 
     zero = jnp.zeros_like(mu)
     sums, _ = jax.lax.scan(
-        jax.checkpoint(step), (zero, zero, zero), jnp.asarray(weights, x.dtype)
+        jax.checkpoint(step), (zero,) * 4, jnp.asarray(weights, x.dtype)
     )
-    return sums
+    j, jg, lambert, i_mix = sums
+    if isinstance(light, AreaLight):
+        return j, jg, lambert
+    # The polygon of the cells misses the disk's rim (~0.6 % of the area at 8
+    # rings): rescale to the exact integrals.
+    exact = jax.vmap(lambda m: _light_vector(light, m, x, t, b, n))(both_minv)
+    exact_mix = (1.0 - _SHAPE_MIXTURE) * exact[0][..., 2] + _SHAPE_MIXTURE * exact[1][
+        ..., 2
+    ]
+    scale = jnp.clip(safe_div(exact_mix, i_mix), 0.0, 2.0)
+    return j * scale, jg * scale, exact[1][..., 2]
 
 
 def _f0_with_option_batch(f0: Any, *options: Any) -> Array:
@@ -2070,11 +2121,6 @@ def _check_shading_inputs(
         raise ValueError(
             "subdivisions > 1 needs shape_correction=True (the plain LTC integral "
             "of the cells is the light's)"
-        )
-    if subdivisions > 1 and not isinstance(light, AreaLight):
-        raise ValueError(
-            f"subdivisions > 1 needs a polygon light (AreaLight), got "
-            f"{type(light).__name__}"
         )
 
 
@@ -2113,10 +2159,12 @@ def shade_area_light(
     far in the lobe's tail receives :math:`\int_P D` where the lobe gives
     :math:`\int_P t`, off by their ratio there. The option splits the light into
     cells (``subdivisions`` per edge: ``subdivisions^2`` bilinear cells of a quad,
-    or as many per fan triangle of another polygon; a disk or a sphere is one
-    cell) and multiplies each cell's integral by the ratio at the cell's mean
-    direction :math:`l^* \propto M F` (``F`` its vector form factor in cosine
-    space), damped by how much of the lobe the cell takes:
+    or as many per fan triangle of another polygon; a disk, or a sphere's disk
+    of tangency, ``subdivisions`` rings of ``4 subdivisions`` polar cells, whose
+    sum is rescaled to the disk's exact integral) and multiplies each cell's
+    integral by the ratio at the cell's mean direction :math:`l^* \propto M F`
+    (``F`` its vector form factor in cosine space), damped by how much of the
+    lobe the cell takes:
 
     .. math:: I' = \sum_j I_j\,\Big(\frac{t(l^*_j)}{E\,D_m(l^*_j)}\Big)^{(1 - I_j)^2},
        \qquad D_m = (1 - \epsilon) D + \epsilon\,\frac{\cos}{\pi},
@@ -2161,9 +2209,9 @@ def shade_area_light(
             ``None``: specular only.
         shape_correction: Whether to correct the specular integral by the
             lobe-to-LTC ratio at the mean direction of each cell (above).
-        subdivisions: Cells per edge of a polygon light for the shape
-            correction (``>= 1``; above 1 only with ``shape_correction`` and an
-            :class:`AreaLight`). Static: each value compiles its own program.
+        subdivisions: Cells per edge of the light for the shape correction
+            (``>= 1``; above 1 only with ``shape_correction``). Static: each
+            value compiles its own program.
 
     Returns:
         Outgoing radiance, linear RGB in the light's units.
@@ -2172,7 +2220,7 @@ def shade_area_light(
         ValueError: If ``light`` is not one of :data:`LIGHT_TYPES`, the
             roughness is outside ``[0, 1]`` (concrete inputs), or
             ``subdivisions`` is not an integer >= 1 or is above 1 without
-            ``shape_correction`` or for a disk or sphere.
+            ``shape_correction``.
 
     Gradient contract:
         Differentiable in the light's geometry (corners; centre, semi-diameters;

@@ -617,3 +617,33 @@ def test_broken_files_raise_clear_errors(tmp_path: Path) -> None:
         load_gltf(tmp_path / "missing.glb")
     with pytest.raises(ValueError, match="unsupported must be"):
         load_gltf(tmp_path / "asset.glb", unsupported="ignore")
+
+
+@pytest.mark.parametrize(
+    ("light", "message"),
+    [
+        ({"type": "point", "range": 0.0}, r"lights\[0\]: range must be a number > 0"),
+        ({"type": "point", "range": -2}, "range must be"),
+        ({"type": "point", "intensity": -1.0}, "intensity must be a number >= 0"),
+        ({"type": "point", "color": [1, 2, 0]}, r"color must be 3 numbers in \[0, 1\]"),
+        ({"type": "point", "color": [1, 1]}, "color must be"),
+        ({"type": "area"}, "unknown light type 'area'"),
+        (
+            {"type": "spot", "spot": {"innerConeAngle": 0.6, "outerConeAngle": 0.5}},
+            "0 <= innerConeAngle < outerConeAngle <= pi/2",
+        ),
+        ({"type": "spot", "spot": {"outerConeAngle": 2.0}}, "outerConeAngle <= pi/2"),
+    ],
+)
+def test_invalid_punctual_lights_are_named(
+    tmp_path: Path, light: dict, message: str
+) -> None:
+    # KHR_lights_punctual's schema: range > 0 when given, intensity >= 0, colour
+    # in [0, 1], 0 <= inner < outer <= pi/2; each violation names the light.
+    doc, data = _triangle_doc()
+    doc["extensionsUsed"] = ["KHR_lights_punctual"]
+    doc["extensions"] = {"KHR_lights_punctual": {"lights": [light]}}
+    doc["nodes"].append({"extensions": {"KHR_lights_punctual": {"light": 0}}})
+    doc["scenes"][0]["nodes"] = [0, 1]
+    with pytest.raises(ValueError, match=message):
+        load_gltf(_write_gltf(tmp_path, doc, data))

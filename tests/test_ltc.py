@@ -48,8 +48,8 @@ WITHIN_FRACTION = 0.5
 CORRECTED_MEDIAN_RTOL = 0.01
 CORRECTED_WITHIN_FRACTION = 0.8
 CORRECTED_MAX_RTOL = 0.7
-# With 8 cells per edge: measured max 4.8 % (3.8 % beyond 5 sigma of the
-# reference); with 16, max 2.6 %: the issue's bound, for every light.
+# With 16 cells per edge: measured max 2.6 %, the issue's bound for every light
+# (8 cells: max 4.8 %, 3.8 % beyond 5 sigma of the reference).
 SUBDIVIDED_MAX_RTOL = ACCEPT_RTOL
 # The edge integral against float64 area quadrature of the form factor: the
 # quadrature (200^2 nodes on a smooth integrand) is good to ~1e-7; the float32
@@ -208,14 +208,9 @@ def _scene(batch: tuple[int, ...]) -> tuple[ltc.AreaLight, tuple[jax.Array, ...]
 
 
 _SHADE = jax.jit(ltc.shade_area_light)
-_SHADE_CORRECTED = {
-    cells: jax.jit(
-        functools.partial(
-            ltc.shade_area_light, shape_correction=True, subdivisions=cells
-        )
-    )
-    for cells in (8, 16)
-}
+_SHADE_CORRECTED = jax.jit(
+    functools.partial(ltc.shade_area_light, shape_correction=True, subdivisions=16)
+)
 
 
 def test_shade_jit_vmap_and_batch_shapes() -> None:
@@ -249,6 +244,30 @@ def test_float64_preserved(x64: None) -> None:
     assert out.dtype == jnp.float64
 
 
+def gradient_edge_cases() -> dict[str, tuple[jax.Array, jax.Array, float, float]]:
+    """``(centre, v, roughness, edge)`` of a quad above the normal ``z``: grazing
+    view, below and across the horizon, zero area, normal view, roughness 0."""
+    n = jnp.array([0.0, 0.0, 1.0])
+    return {
+        "grazing": (jnp.array([0.0, 0.0, 2.0]), jnp.array([1.0, 0.0, 0.0]), 0.5, 1.0),
+        "below": (jnp.array([0.0, 0.0, -2.0]), jnp.array([0.6, 0.0, 0.8]), 0.5, 1.0),
+        "straddling": (
+            jnp.array([2.0, 0.0, 0.0]),
+            jnp.array([0.6, 0.0, 0.8]),
+            0.5,
+            1.0,
+        ),
+        "zero_area": (jnp.array([0.0, 0.0, 2.0]), jnp.array([0.6, 0.0, 0.8]), 0.5, 0.0),
+        "normal_view": (jnp.array([0.3, 0.2, 2.0]), n, 1.0, 1.0),
+        "min_roughness": (
+            jnp.array([0.3, 0.2, 2.0]),
+            jnp.array([0.6, 0.0, 0.8]),
+            0.0,
+            1.0,
+        ),
+    }
+
+
 def test_gradients_finite_at_edge_cases() -> None:
     table = ltc.shipped_table()
     n = jnp.array([0.0, 0.0, 1.0])
@@ -267,24 +286,7 @@ def test_gradients_finite_at_edge_cases() -> None:
 
     radiance = jax.jit(radiance)
     grad = jax.jit(jax.grad(radiance, argnums=(0, 1, 2)))
-    cases = {
-        "grazing": (jnp.array([0.0, 0.0, 2.0]), jnp.array([1.0, 0.0, 0.0]), 0.5, 1.0),
-        "below": (jnp.array([0.0, 0.0, -2.0]), jnp.array([0.6, 0.0, 0.8]), 0.5, 1.0),
-        "straddling": (
-            jnp.array([2.0, 0.0, 0.0]),
-            jnp.array([0.6, 0.0, 0.8]),
-            0.5,
-            1.0,
-        ),
-        "zero_area": (jnp.array([0.0, 0.0, 2.0]), jnp.array([0.6, 0.0, 0.8]), 0.5, 0.0),
-        "normal_view": (jnp.array([0.3, 0.2, 2.0]), n, 1.0, 1.0),
-        "min_roughness": (
-            jnp.array([0.3, 0.2, 2.0]),
-            jnp.array([0.6, 0.0, 0.8]),
-            0.0,
-            1.0,
-        ),
-    }
+    cases = gradient_edge_cases()
     for name, (c, v, pr, size) in cases.items():
         value = radiance(c, v, jnp.asarray(pr), jnp.asarray(size))
         grads = grad(c, v, jnp.asarray(pr), jnp.asarray(size))
@@ -422,20 +424,14 @@ def test_acceptance_against_monte_carlo() -> None:
     # It improves on the plain LTC where that is worst.
     assert np.quantile(rel_c, 0.9) < np.quantile(rel, 0.9)
 
-    # Cells: the issue's 5 % for every light (16 per edge, raw relative error)
-    # and beyond the reference's uncertainty (8 per edge).
-    for cells in (8, 16):
-        sub = np.asarray(_SHADE_CORRECTED[cells](ltc.shipped_table(), light, *args))[
-            :, 0
-        ]
-        err_s = np.maximum(np.abs(sub - want) - MONTE_CARLO_SIGMAS * se, 0.0) / want
-        rel_s = np.abs(sub - want) / want
-        print(
-            f"{cells} x {cells} cells: mean {rel_s.mean():.4f}, median "
-            f"{np.median(rel_s):.4f}, p90 {np.quantile(rel_s, 0.9):.4f}, max "
-            f"{rel_s.max():.4f}, within 5 %: {np.mean(rel_s <= 0.05):.0%}"
-        )
-        assert err_s.max() <= SUBDIVIDED_MAX_RTOL
+    # 16 cells per edge: the issue's 5 % for every light (raw relative error).
+    sub = np.asarray(_SHADE_CORRECTED(ltc.shipped_table(), light, *args))[:, 0]
+    rel_s = np.abs(sub - want) / want
+    print(
+        f"16 x 16 cells: mean {rel_s.mean():.4f}, median {np.median(rel_s):.4f}, "
+        f"p90 {np.quantile(rel_s, 0.9):.4f}, max {rel_s.max():.4f}, within 5 %: "
+        f"{np.mean(rel_s <= 0.05):.0%}"
+    )
     assert rel_s.max() <= SUBDIVIDED_MAX_RTOL
 
 

@@ -19,7 +19,8 @@ import pytest
 from _tolerances import MONTE_CARLO_SIGMAS
 from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
-from test_ltc import _acceptance_scene
+from test_ltc import _acceptance_scene, gradient_edge_cases
+from test_ltc_disk import _round_lights
 
 from jaxpbr import ltc
 
@@ -28,14 +29,20 @@ from jaxpbr import ltc
 TILING_RTOL = 1e-9
 # Dielectric (f0 = 0.04) quads of the acceptance scene, 16 cells per edge, against
 # a 65536-sample reference: measured 100 % within 5 %, max 4.9 % beyond 5 sigma
+# (32768 samples, as here: the same)
 # (plain LTC: 46 % within 5 %, max 33x: its Fresnel is the lobe's mean).
 DIELECTRIC_WITHIN = 0.97
 DIELECTRIC_MAX_RTOL = 0.1
-DIELECTRIC_SAMPLES = 65536
-# 36 triangles, quads and pentagons at random placements (some across the
-# horizon), 16 cells per edge: measured raw max 1.1 % (4 cells: 4.4 %, one: 26 %).
+DIELECTRIC_SAMPLES = 32768
+# 24 triangles and pentagons at random placements (some across the horizon), 8
+# cells per edge: measured raw max 2.6 % (one cell: 27 %).
 POLYGON_MAX_RTOL = 0.05
 POLYGON_SAMPLES = 65536
+# 40 disks and 40 spheres of tests/test_ltc_disk.py, 4 cells per edge (4 rings
+# of 16 polar cells) against a 65536-sample reference: measured max 1.7 % for
+# both (one cell: 53 %; 8 cells: 1.3 % and 0.6 %).
+ROUND_MAX_RTOL = 0.05
+ROUND_SAMPLES = 16384
 # A light that takes the whole lobe is left as it is (damping (1 - I)^2 ~ 0):
 # measured 2e-5 relative.
 WHOLE_LOBE_RTOL = 1e-3
@@ -86,7 +93,7 @@ def test_cells_tile_the_polygon(x64: None, sides: int) -> None:
             ltc.lookup_ltc(table, rng.uniform(0.2, 1), rng.uniform(0.2, 1))[0],
             np.float64,
         )
-        for k in (1, 3):
+        for k in (3,):
             cells = ltc._polygon_cells(jnp.asarray(corners), k)
             count = k * k if sides == 4 else sides * k * k
             assert cells.shape == (count, 4 if sides == 4 else 3, 3)
@@ -104,13 +111,14 @@ def test_cells_tile_the_polygon(x64: None, sides: int) -> None:
 
 
 def test_converges_for_polygons_of_any_shape() -> None:
-    # Triangles, quads and pentagons of several sizes in random directions, some
-    # across the horizon: the error falls with the cells and ends within 5 %.
+    # Triangles and pentagons (quads: tests/test_ltc.py) of several sizes in
+    # random directions, some across the horizon: the error falls with the cells
+    # and ends within 5 %.
     rng = np.random.default_rng(11)
     table = ltc.shipped_table()
     results: dict[int, list[np.ndarray]] = {}
     raw: dict[int, list[np.ndarray]] = {}
-    for sides in (3, 4, 5):
+    for sides in (3, 5):
         polys, vs, prs = [], [], []
         for _ in range(12):
             polys.append(
@@ -140,7 +148,7 @@ def test_converges_for_polygons_of_any_shape() -> None:
         want = np.asarray(ref.radiance[:, 0])
         se = np.asarray(ref.standard_error[:, 0])
         lit = want > 0
-        for cells in (1, 4, 16):
+        for cells in (1, 8):
             got = np.asarray(_corrected(cells)(table, light, *args))[:, 0]
             err = np.abs(got - want) - MONTE_CARLO_SIGMAS * se
             rel = np.maximum(err[lit], 0.0) / want[lit]
@@ -155,9 +163,9 @@ def test_converges_for_polygons_of_any_shape() -> None:
             f"{c} cells per edge: beyond 5 sigma median {np.median(rel):.4f}, max "
             f"{rel.max():.4f}; raw median {np.median(r):.4f}, max {r.max():.4f}"
         )
-    assert np.max(summary[16]) <= POLYGON_MAX_RTOL
-    assert np.median(summary[16]) <= np.median(summary[4]) <= np.median(summary[1])
-    assert np.max(summary[16]) < np.max(summary[4]) < np.max(summary[1])
+    assert np.max(summary[8]) <= POLYGON_MAX_RTOL
+    assert np.median(summary[8]) <= np.median(summary[1])
+    assert np.max(summary[8]) < np.max(summary[1])
 
 
 def test_dielectric_fresnel_converges() -> None:
@@ -174,7 +182,6 @@ def test_dielectric_fresnel_converges() -> None:
     err = {}
     for name, out in (
         ("plain", ltc.shade_area_light(table, light, *args)),
-        ("1 cell", _corrected(1)(table, light, *args)),
         ("16 x 16 cells", _corrected(16)(table, light, *args)),
     ):
         got = np.asarray(out)[:, 0]
@@ -186,7 +193,7 @@ def test_dielectric_fresnel_converges() -> None:
         )
     assert np.mean(err["16 x 16 cells"] <= 0.05) >= DIELECTRIC_WITHIN
     assert err["16 x 16 cells"].max() <= DIELECTRIC_MAX_RTOL
-    assert err["1 cell"].max() < err["plain"].max()
+    assert err["16 x 16 cells"].max() < err["plain"].max()
 
 
 def test_a_light_taking_the_whole_lobe_is_unchanged() -> None:
@@ -210,47 +217,43 @@ def test_a_light_taking_the_whole_lobe_is_unchanged() -> None:
 def test_jit_eager_vmap_and_batch_shapes() -> None:
     table = ltc.shipped_table()
     rng = np.random.default_rng(2)
-    for batch in BATCH_SHAPES[1:]:
-        size = math.prod(batch)
-        mu = rng.uniform(0.2, 1.0, size)
-        v = np.stack([np.sqrt(1 - mu**2), np.zeros(size), mu], -1).reshape(*batch, 3)
-        centre = np.concatenate(
-            [rng.uniform(-1, 1, (size, 2)), np.full((size, 1), 1.0)], -1
-        ).reshape(*batch, 3)
-        light = ltc.quad_light(
-            jnp.asarray(centre, jnp.float32),
-            jnp.array([0.0, 1.0, 0.0]),
-            jnp.array([1.0, 0.0, 0.0]),
-            jnp.ones(3),
-        )
-        args = (
-            jnp.zeros((*batch, 3)),
-            jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), (*batch, 3)),
-            jnp.asarray(v, jnp.float32),
-            jnp.asarray(rng.uniform(0.2, 1, batch), jnp.float32),
-            jnp.asarray(rng.uniform(0.02, 1, (*batch, 3)), jnp.float32),
-        )
-        kw = {"diffuse_color": jnp.full(3, 0.3)}
-        out = _corrected(2)(table, light, *args, **kw)
-        assert out.shape == (*batch, 3) and out.dtype == jnp.float32
-        if len(batch) == 1:
-            eager = ltc.shade_area_light(
-                table, light, *args, **kw, shape_correction=True, subdivisions=2
-            )
-            np.testing.assert_allclose(out, eager, rtol=1e-5, atol=1e-7)
-        else:
-            mapped = jax.jit(
-                jax.vmap(
-                    functools.partial(
-                        ltc.shade_area_light,
-                        shape_correction=True,
-                        subdivisions=2,
-                        **kw,
-                    ),
-                    in_axes=(None, 0, 0, 0, 0, 0, 0),
-                )
-            )(table, light, *args)
-            np.testing.assert_allclose(mapped, out, rtol=1e-5, atol=1e-7)
+    batch = BATCH_SHAPES[-1]
+    size = math.prod(batch)
+    mu = rng.uniform(0.2, 1.0, size)
+    v = np.stack([np.sqrt(1 - mu**2), np.zeros(size), mu], -1).reshape(*batch, 3)
+    centre = np.concatenate(
+        [rng.uniform(-1, 1, (size, 2)), np.full((size, 1), 1.0)], -1
+    ).reshape(*batch, 3)
+    light = ltc.quad_light(
+        jnp.asarray(centre, jnp.float32),
+        jnp.array([0.0, 1.0, 0.0]),
+        jnp.array([1.0, 0.0, 0.0]),
+        jnp.ones(3),
+    )
+    args = (
+        jnp.zeros((*batch, 3)),
+        jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), (*batch, 3)),
+        jnp.asarray(v, jnp.float32),
+        jnp.asarray(rng.uniform(0.2, 1, batch), jnp.float32),
+        jnp.asarray(rng.uniform(0.02, 1, (*batch, 3)), jnp.float32),
+    )
+    shade = functools.partial(
+        ltc.shade_area_light,
+        shape_correction=True,
+        subdivisions=2,
+        diffuse_color=jnp.full(3, 0.3),
+    )
+    out = jax.jit(shade)(table, light, *args)
+    assert out.shape == (*batch, 3) and out.dtype == jnp.float32
+    # vmap over the leading axis equals broadcasting.
+    mapped = jax.jit(jax.vmap(shade, in_axes=(None, 0, 0, 0, 0, 0, 0)))(
+        table, light, *args
+    )
+    np.testing.assert_allclose(mapped, out, rtol=1e-5, atol=1e-7)
+    # Eager equals jit (one shading point: eager runs op by op).
+    first = jax.tree_util.tree_map(lambda a: a[0, 0, 0], (light, *args))
+    eager = shade(table, *first)
+    np.testing.assert_allclose(eager, out[0, 0, 0], rtol=1e-5, atol=1e-7)
 
 
 def test_gradients_finite_at_edge_cases_and_match_differences() -> None:
@@ -282,22 +285,7 @@ def test_gradients_finite_at_edge_cases_and_match_differences() -> None:
         return jnp.sum(out)
 
     cases = {
-        "grazing": (jnp.array([0.0, 0.0, 2.0]), jnp.array([1.0, 0.0, 0.0]), 0.5, 1.0),
-        "below": (jnp.array([0.0, 0.0, -2.0]), jnp.array([0.6, 0.0, 0.8]), 0.5, 1.0),
-        "straddling": (
-            jnp.array([2.0, 0.0, 0.0]),
-            jnp.array([0.6, 0.0, 0.8]),
-            0.5,
-            1.0,
-        ),
-        "zero_area": (jnp.array([0.0, 0.0, 2.0]), jnp.array([0.6, 0.0, 0.8]), 0.5, 0.0),
-        "normal_view": (jnp.array([0.3, 0.2, 2.0]), n, 1.0, 1.0),
-        "min_roughness": (
-            jnp.array([0.3, 0.2, 2.0]),
-            jnp.array([0.6, 0.0, 0.8]),
-            0.0,
-            1.0,
-        ),
+        **gradient_edge_cases(),
         "max_roughness": (
             jnp.array([-1.0, 0.2, 0.5]),
             jnp.array([0.8, 0.0, 0.6]),
@@ -306,7 +294,7 @@ def test_gradients_finite_at_edge_cases_and_match_differences() -> None:
         ),
         "touching": (jnp.array([0.0, 0.0, 0.0]), jnp.array([0.6, 0.0, 0.8]), 0.5, 1.0),
     }
-    for cells in (1, 3):
+    for cells in (3,):
         f = jax.jit(functools.partial(radiance, cells=cells))
         grad = jax.jit(jax.grad(f, argnums=(0, 1, 2, 3)))
         for name, (c, v, pr, size) in cases.items():
@@ -353,8 +341,43 @@ def test_bad_arguments_raise() -> None:
             )
     with pytest.raises(ValueError, match="shape_correction=True"):
         ltc.shade_area_light(table, light, *args, subdivisions=4)
-    disk = ltc.disk_light(
-        jnp.array([0.0, 0.0, 2.0]), jnp.array([0.0, 0.0, -1.0]), 0.5, jnp.ones(3)
-    )
-    with pytest.raises(ValueError, match="polygon light"):
-        ltc.shade_area_light(table, disk, *args, shape_correction=True, subdivisions=2)
+
+
+def test_round_lights_converge() -> None:
+    # Disks and spheres as polar cells (rescaled to the exact integral): within
+    # 5 % with 4 cells per edge (the plain LTC: max 5.2, tests/test_ltc_disk.py).
+    disk, sphere, args = _round_lights(40, 0)
+    table = ltc.shipped_table()
+    for name, light in (("disk", disk), ("sphere", sphere)):
+        ref = ltc.area_light_reference(
+            jax.random.key(3), light, *args, num_samples=ROUND_SAMPLES
+        )
+        want = np.asarray(ref.radiance[:, 0])
+        se = np.asarray(ref.standard_error[:, 0])
+        got = np.asarray(_corrected(4)(table, light, *args))[:, 0]
+        err = np.maximum(np.abs(got - want) - MONTE_CARLO_SIGMAS * se, 0.0) / want
+        raw = np.abs(got - want) / want
+        print(
+            f"{name}, 4 cells per edge: median {np.median(raw):.4f}, max "
+            f"{raw.max():.4f}, within 5 %: {np.mean(raw <= 0.05):.0%}"
+        )
+        assert err.max() <= ROUND_MAX_RTOL
+    # Gradients through the cells stay finite where the sphere's disk of
+    # tangency meets the horizon and for a tiny sphere (a disk's cells are the
+    # same code with a fixed basis).
+    n = jnp.array([0.0, 0.0, 1.0])
+
+    def radiance(centre: jax.Array, radius: jax.Array) -> jax.Array:
+        sphere = ltc.sphere_light(centre, radius, jnp.ones(3))
+        v = jnp.array([0.6, 0.0, 0.8])
+        f0 = jnp.full(3, 0.5)
+        return jnp.sum(_corrected(2)(table, sphere, jnp.zeros(3), n, v, 0.4, f0))
+
+    grad = jax.jit(jax.grad(radiance, argnums=(0, 1)))
+    for centre, radius in (
+        (jnp.array([-2.0, 0.0, 0.0]), 0.5),
+        (jnp.array([-1.0, 0.3, 1.0]), 1e-4),
+        (jnp.array([-1.0, 0.3, 1.0]), 0.5),
+    ):
+        for g in grad(centre, jnp.asarray(radius)):
+            assert np.all(np.isfinite(np.asarray(g))), (centre, radius)

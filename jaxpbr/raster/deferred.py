@@ -586,10 +586,10 @@ def shade_gbuffer(
             batch axis, or a list of such batches (e.g. quads and spheres).
         ltc_table: The LTC table (default :func:`jaxpbr.ltc.shipped_table`).
         area_light_cells: ``None``: the plain LTC; an integer ``k >= 1``: its
-            shape correction with ``k`` cells per edge of polygon lights (disks
-            and spheres: one cell; :func:`jaxpbr.ltc.shade_area_light`'s
-            ``shape_correction`` and ``subdivisions``; ``k = 8`` is within 5 %
-            of Monte Carlo on the tests' lights, at about 50x the plain cost).
+            shape correction with ``k`` cells per edge
+            (:func:`jaxpbr.ltc.shade_area_light`'s ``shape_correction`` and
+            ``subdivisions``; ``k = 8`` is within 5 % of Monte Carlo on the
+            tests' quads, at about 50x the plain cost).
         environment: Image-based lighting.
         background: Radiance of the background pixels (broadcasting against
             the image, e.g. one RGB colour).
@@ -721,10 +721,7 @@ def shade_gbuffer(
             return acc + radiance.astype(dtype), None
 
         for group in groups:
-            cells = 1
-            if isinstance(group, ltc.AreaLight) and area_light_cells is not None:
-                cells = area_light_cells
-            step = functools.partial(add_area, cells)
+            step = functools.partial(add_area, area_light_cells or 1)
             out, _ = jax.lax.scan(step, out, group)
 
     if environment is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -283,9 +284,8 @@ def test_area_lights_match_ltc_and_emission_adds():
     np.testing.assert_allclose(got, want, rtol=1e-5)
 
 
-def test_mixed_area_light_types_add():
-    # A list of light batches (quads, disks, spheres) shades as the sum of each
-    # light shaded alone; a wrong type or batch rank is named.
+def _area_light_scene():
+    """Six hemisphere normals at the origin, a grey dielectric, a quad above."""
     n = _hemisphere_normals()[None]
     g = _gbuffer(np.zeros((1, 6, 3)), n)
     m = brdf.MetallicRoughnessMaterial([0.5, 0.5, 0.5], 0.0, 0.5)
@@ -296,6 +296,13 @@ def test_mixed_area_light_types_add():
         jnp.array([0.0, 0.0, 1.0]),
         jnp.full(3, 4.0),
     )
+    return g, m, v, quad
+
+
+def test_mixed_area_light_types_add():
+    # A list of light batches (quads, disks, spheres) shades as the sum of each
+    # light shaded alone; a wrong type or batch rank is named.
+    g, m, v, quad = _area_light_scene()
     disk = ltc.disk_light(
         jnp.array([1.0, 2.0, 0.0]), jnp.array([0.0, -1.0, 0.0]), 0.5, jnp.full(3, 2.0)
     )
@@ -315,28 +322,19 @@ def test_mixed_area_light_types_add():
 
 
 def test_area_light_cells_pass_the_shape_correction_through():
-    # area_light_cells = k shades quads with k x k corrected cells and round
-    # lights with one corrected cell, as shade_area_light does light by light.
-    n = _hemisphere_normals()[None]
-    g = _gbuffer(np.zeros((1, 6, 3)), n)
-    m = brdf.MetallicRoughnessMaterial([0.5, 0.5, 0.5], 0.0, 0.5)
-    v = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0]), (1, 6, 3))
-    quad = ltc.quad_light(
-        jnp.array([0.0, 2.0, 0.0]),
-        jnp.array([1.0, 0.0, 0.0]),
-        jnp.array([0.0, 0.0, 1.0]),
-        jnp.full(3, 4.0),
-    )
+    # area_light_cells = k shades every light with the shape correction over k
+    # cells per edge, as shade_area_light does light by light.
+    g, m, v, quad = _area_light_scene()
     sphere = ltc.sphere_light(jnp.array([-1.0, 1.5, 0.5]), 0.3, jnp.full(3, 3.0))
     lights = [jax.tree.map(lambda x: x[None], a) for a in (quad, sphere)]
     got = deferred.shade_gbuffer(
-        g, v, material=m, area_lights=lights, area_light_cells=3
+        g, v, material=m, area_lights=lights, area_light_cells=2
     )
     args = (g.position, g.normal, v, 0.5, jnp.full(3, 0.04))
     kw = {"diffuse_color": jnp.full(3, 0.5), "shape_correction": True}
     table = ltc.shipped_table()
-    want = ltc.shade_area_light(table, quad, *args, **kw, subdivisions=3)
-    want = want + ltc.shade_area_light(table, sphere, *args, **kw)
+    shade = jax.jit(functools.partial(ltc.shade_area_light, **kw, subdivisions=2))
+    want = shade(table, quad, *args) + shade(table, sphere, *args)
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-7)
     plain = deferred.shade_gbuffer(g, v, material=m, area_lights=lights)
     assert not np.allclose(got, plain, rtol=1e-3)
