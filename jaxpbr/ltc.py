@@ -2034,14 +2034,22 @@ def _corrected_sums(
     identity = jnp.broadcast_to(jnp.asarray([1.0, 0.0, 0.0, 1.0], x.dtype), minv.shape)
     both_minv = jnp.stack([minv, identity])
 
-    def terms(cell: Any) -> tuple[Array, Array, Array]:
+    def vectors(cell: Any) -> Array:
         # The specular and the cosine integral as one vmapped integral.
-        both = jax.vmap(lambda m: _light_vector(cell, m, x, t, b, n))(both_minv)
+        return jax.vmap(lambda m: _light_vector(cell, m, x, t, b, n))(both_minv)
+
+    def mixture(both: Array) -> Array:
+        return (1.0 - _SHAPE_MIXTURE) * both[0][..., 2] + _SHAPE_MIXTURE * both[1][
+            ..., 2
+        ]
+
+    def terms(cell: Any) -> tuple[Array, Array, Array, Array]:
+        both = vectors(cell)
         j, jg = _shape_corrected(minv, both[0], both[1], mu, pr, e, bias)
-        return j, jg, both[1][..., 2]
+        return j, jg, both[1][..., 2], mixture(both)
 
     if subdivisions == 1:
-        return terms(light)
+        return terms(light)[:3]
     if isinstance(light, AreaLight):
         basis, double = light.corners, light.double_sided
         weights = _cell_weights(basis.shape[-2], subdivisions)
@@ -2064,12 +2072,7 @@ def _corrected_sums(
         object.__setattr__(cell, "corners", jnp.einsum("mk,...kx->...mx", wt, basis))
         object.__setattr__(cell, "radiance", light.radiance)
         object.__setattr__(cell, "double_sided", double)
-        both = jax.vmap(lambda m: _light_vector(cell, m, x, t, b, n))(both_minv)
-        j, jg = _shape_corrected(minv, both[0], both[1], mu, pr, e, bias)
-        i_mix = (1.0 - _SHAPE_MIXTURE) * both[0][..., 2] + _SHAPE_MIXTURE * both[1][
-            ..., 2
-        ]
-        out = (j, jg, both[1][..., 2], i_mix)
+        out = terms(cell)
         return tuple(a + o for a, o in zip(acc, out, strict=True)), None
 
     zero = jnp.zeros_like(mu)
@@ -2081,11 +2084,8 @@ def _corrected_sums(
         return j, jg, lambert
     # The polygon of the cells misses the disk's rim (~0.6 % of the area at 8
     # rings): rescale to the exact integrals.
-    exact = jax.vmap(lambda m: _light_vector(light, m, x, t, b, n))(both_minv)
-    exact_mix = (1.0 - _SHAPE_MIXTURE) * exact[0][..., 2] + _SHAPE_MIXTURE * exact[1][
-        ..., 2
-    ]
-    scale = jnp.clip(safe_div(exact_mix, i_mix), 0.0, 2.0)
+    exact = vectors(light)
+    scale = jnp.clip(safe_div(mixture(exact), i_mix), 0.0, 2.0)
     return j * scale, jg * scale, exact[1][..., 2]
 
 

@@ -84,30 +84,33 @@ def _regular_polygon(
 @pytest.mark.parametrize("sides", [3, 4, 5])
 def test_cells_tile_the_polygon(x64: None, sides: int) -> None:
     # Sum over the cells of the exact polygon integral = the polygon's, for
-    # random LTCs, placements above, across and below the horizon.
+    # random LTCs and the identity, placements above, across and below the
+    # horizon (all in one batched call each).
     rng = np.random.default_rng(sides)
     table = ltc.shipped_table()
+    k = 3
+    polygons, minvs = [], []
     for up in (0.9, 0.3, 0.05, -0.2):
         corners = _regular_polygon(rng, sides, 2.0, 1.5, up)
-        minv = np.asarray(
-            ltc.lookup_ltc(table, rng.uniform(0.2, 1), rng.uniform(0.2, 1))[0],
-            np.float64,
-        )
-        for k in (3,):
-            cells = ltc._polygon_cells(jnp.asarray(corners), k)
-            count = k * k if sides == 4 else sides * k * k
-            assert cells.shape == (count, 4 if sides == 4 else 3, 3)
-            for m in (np.array([1.0, 0.0, 0.0, 1.0]), minv):
-                whole = float(ltc.polygon_integral(m, corners, double_sided=True))
-                parts = ltc.polygon_integral(m[None], cells, double_sided=True)
-                np.testing.assert_allclose(
-                    float(jnp.sum(parts)), whole, rtol=TILING_RTOL, atol=1e-15
-                )
-            # The cells keep the polygon's orientation (normals along its own).
-            c = np.asarray(cells)
-            normal = np.cross(corners[1] - corners[0], corners[2] - corners[0])
-            cell_normals = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
-            assert np.all(cell_normals @ normal > 0)
+        minv = ltc.lookup_ltc(table, rng.uniform(0.2, 1), rng.uniform(0.2, 1))[0]
+        polygons += [corners, corners]
+        minvs += [np.array([1.0, 0.0, 0.0, 1.0]), np.asarray(minv, np.float64)]
+    corners = jnp.asarray(np.stack(polygons))
+    m = jnp.asarray(np.stack(minvs))
+    cells = ltc._polygon_cells(corners, k)
+    count = k * k if sides == 4 else sides * k * k
+    assert cells.shape == (len(polygons), count, 4 if sides == 4 else 3, 3)
+    whole = ltc.polygon_integral(m, corners, double_sided=True)
+    parts = ltc.polygon_integral(m[:, None], cells, double_sided=True)
+    np.testing.assert_allclose(
+        jnp.sum(parts, axis=-1), whole, rtol=TILING_RTOL, atol=1e-15
+    )
+    # The cells keep the polygon's orientation (normals along its own).
+    c = np.asarray(cells)
+    p = np.asarray(corners)
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    cell_normals = np.cross(c[:, :, 1] - c[:, :, 0], c[:, :, 2] - c[:, :, 0])
+    assert np.all(np.einsum("pcx,px->pc", cell_normals, normal) > 0)
 
 
 def test_converges_for_polygons_of_any_shape() -> None:

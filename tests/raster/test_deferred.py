@@ -323,18 +323,17 @@ def test_mixed_area_light_types_add():
 
 def test_area_light_cells_pass_the_shape_correction_through():
     # area_light_cells = k shades every light with the shape correction over k
-    # cells per edge, as shade_area_light does light by light.
+    # cells per edge, as shade_area_light does light by light (the dispatch is
+    # the same for every light type; disks and spheres: tests/test_ltc_correction).
     g, m, v, quad = _area_light_scene()
-    sphere = ltc.sphere_light(jnp.array([-1.0, 1.5, 0.5]), 0.3, jnp.full(3, 3.0))
-    lights = [jax.tree.map(lambda x: x[None], a) for a in (quad, sphere)]
+    lights = jax.tree.map(lambda x: x[None], quad)
     got = deferred.shade_gbuffer(
         g, v, material=m, area_lights=lights, area_light_cells=2
     )
-    args = (g.position, g.normal, v, 0.5, jnp.full(3, 0.04))
     kw = {"diffuse_color": jnp.full(3, 0.5), "shape_correction": True}
-    table = ltc.shipped_table()
+    args = (g.position, g.normal, v, 0.5, jnp.full(3, 0.04))
     shade = jax.jit(functools.partial(ltc.shade_area_light, **kw, subdivisions=2))
-    want = shade(table, quad, *args) + shade(table, sphere, *args)
+    want = shade(ltc.shipped_table(), quad, *args)
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-7)
     plain = deferred.shade_gbuffer(g, v, material=m, area_lights=lights)
     assert not np.allclose(got, plain, rtol=1e-3)
