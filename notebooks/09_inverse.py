@@ -57,7 +57,7 @@ from jaxpbr.raster.gbuffer import rasterize_scene
 
 SMALL = os.environ.get("JAXPBR_SMALL") == "1"
 RES = (32, 48) if SMALL else (150, 200)  # (height, width) of the material renders
-SIL_RES = (48, 48) if SMALL else (128, 128)  # silhouettes
+SIL_RES = (32, 32) if SMALL else (128, 128)  # silhouettes
 MAX_TEXTURE = 128 if SMALL else 1024
 # Prefiltered cube face, GGX samples per texel and DFG table size.
 PREFILTER = {"prefilter_size": 16, "num_samples": 16, "dfg_size": 32} if SMALL else {}
