@@ -16,10 +16,13 @@ their sign; display code clamps).
 Colour spaces (:data:`COLOR_SPACES`) are linear: ``"rec709"`` (linear sRGB),
 ``"rec2020"``, ``"acescg"`` (ACES AP1), ``"aces2065_1"`` (ACES AP0) and ``"xyz"``
 (CIE 1931 XYZ relative to D65, ``Y = 1`` for Rec.709 white). The 3x3 matrices are
-not typed by hand: :func:`conversion_matrix` computes them in NumPy float64 from
-colour-science's colourspaces (their published RGB-to-XYZ matrices and white
-points), adapting the ACES white (~D60) to D65 with the Bradford transform, and
-caches them on first use (importing this module does not import colour-science).
+not typed by hand: they are computed in NumPy float64 from colour-science's
+colourspaces (their published RGB-to-XYZ matrices and white points), adapting the
+ACES white (~D60) to D65 with the Bradford transform, and stored in
+``jaxpbr/data/color_matrices.json`` (its provenance in
+``jaxpbr/data/PROVENANCE.md``; the tests check it against colour-science), which
+:func:`conversion_matrix` reads on first use: converting colours does not import
+colour-science.
 Every from-XYZ matrix is the exact inverse of the to-XYZ one, so conversions
 round-trip to float rounding. (For sRGB this differs by up to 4e-5 from the
 separately rounded 4-decimal inverse that IEC 61966-2-1 publishes and
@@ -31,11 +34,15 @@ spaces within ~2e-4 of ``(1, 1, 1)``, not exactly.)
 from __future__ import annotations
 
 import functools
+import json
+from pathlib import Path
 from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
+
+from jaxpbr import io
 
 __all__ = [
     "COLOR_SPACES",
@@ -233,13 +240,17 @@ def _check_space(name: str) -> None:
         raise ValueError(f"unknown colour space {name!r}; valid names: {valid}")
 
 
-@functools.cache
-def _to_xyz(space: str) -> np.ndarray:
-    """The float64 matrix from ``space`` to D65-relative XYZ (colour-science)."""
-    if space == "xyz":
-        identity = np.eye(3)
-        identity.setflags(write=False)
-        return identity
+# The to-XYZ matrices of every space but "xyz", as colour-science computes them
+# (below), stored with full float64 precision: reading them takes microseconds,
+# importing colour-science about a second, on every first conversion of a process.
+# Remade by `python -c "from jaxpbr import color; color._write_matrix_table()"`;
+# tests/test_color_table.py checks that the file equals colour-science's
+# matrices bit for bit.
+_MATRIX_TABLE = Path(__file__).resolve().parent / "data" / "color_matrices.json"
+
+
+def _colour_science_to_xyz(space: str) -> np.ndarray:
+    """The float64 matrix from ``space`` to D65-relative XYZ, from colour-science."""
     # Imported here, not at module level: colour-science is slow to import and
     # importing jaxpbr must stay fast and free of side effects.
     import colour
@@ -254,6 +265,34 @@ def _to_xyz(space: str) -> np.ndarray:
             transform=_CHROMATIC_ADAPTATION,
         )
         matrix = np.asarray(cat, dtype=np.float64) @ matrix
+    return matrix
+
+
+def _write_matrix_table(path: Path = _MATRIX_TABLE) -> Path:
+    """Writes colour-science's to-XYZ matrices of :data:`COLOR_SPACES` as JSON."""
+    import colour
+
+    table = {
+        "source": f"colour-science {colour.__version__}",
+        "to_xyz": {
+            space: _colour_science_to_xyz(space).tolist()
+            for space in sorted(COLOR_SPACES)
+            if space != "xyz"
+        },
+    }
+    text = json.dumps(table, indent=1, sort_keys=True) + "\n"
+    io._atomic_write_bytes(path, text.encode())
+    return path
+
+
+@functools.cache
+def _to_xyz(space: str) -> np.ndarray:
+    """The float64 matrix from ``space`` to D65-relative XYZ (colour-science's)."""
+    if space == "xyz":
+        matrix = np.eye(3)
+    else:
+        with open(_MATRIX_TABLE) as f:
+            matrix = np.array(json.load(f)["to_xyz"][space], dtype=np.float64)
     matrix.setflags(write=False)  # Cached and shared: callers must not mutate it.
     return matrix
 

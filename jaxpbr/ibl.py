@@ -191,6 +191,7 @@ __all__ = [
     "DFG_SAMPLING",
     "DFG_SEQUENCES",
     "DFG_VISIBILITY",
+    "SHIPPED_DFG_SIZE",
     "DFGTable",
     "ReferenceEstimate",
     "SHLighting",
@@ -223,6 +224,7 @@ __all__ = [
     "sh_project",
     "sh_project_with_lights",
     "shade_ibl",
+    "shipped_dfg_table",
     "specular_albedo",
     "specular_dominant_direction",
     "specular_occlusion_lagarde2014",
@@ -950,8 +952,10 @@ def _bilinear(
     data = jnp.stack(planes, axis=-1).reshape(size * size, len(planes))
     k = j0 * size + i0
     tx, ty = tx[..., None], ty[..., None]
-    top = data[k] * (1.0 - tx) + data[k + 1] * tx
-    bottom = data[k + size] * (1.0 - tx) + data[k + size + 1] * tx
+    # The four taps in one gather (one fused loop to compile, not four).
+    taps = data[jnp.stack([k, k + 1, k + size, k + size + 1], axis=-1)]
+    top = taps[..., 0, :] * (1.0 - tx) + taps[..., 1, :] * tx
+    bottom = taps[..., 2, :] * (1.0 - tx) + taps[..., 3, :] * tx
     out = top * (1.0 - ty) + bottom * ty
     return tuple(out[..., p] for p in range(len(planes)))
 
@@ -1423,8 +1427,10 @@ def load_dfg(
         sheen=sheen,
         dtype=None if dtype is None else np.dtype(dtype).name,
     )
+    # device_put, not jnp.asarray, which would run (and first compile) a program
+    # per shape outside a trace.
     children = [
-        None if arrays.get(name) is None else jnp.asarray(arrays[name])
+        None if arrays.get(name) is None else jax.device_put(arrays[name])
         for name in _TABLE_DATA
     ]
     return _unflatten_table(tuple(stored[name] for name in _TABLE_META), children)
@@ -1645,6 +1651,52 @@ def cached_dfg_lut(
         return table
 
 
+#: Texels per axis of the table shipped in ``jaxpbr/data`` (:func:`shipped_dfg_table`).
+SHIPPED_DFG_SIZE = 64
+_SHIPPED_DFG = Path(__file__).resolve().parent / "data" / "dfg_ggx_64.npz"
+
+
+@functools.cache
+def shipped_dfg_table() -> DFGTable:
+    """The 64 x 64 float32 table with sheen shipped in ``jaxpbr/data/dfg_ggx_64.npz``.
+
+    :func:`dfg_lut` with ``size=64`` and its other defaults (1024 Hammersley
+    points per texel, height-correlated Smith, edge-aligned texels, the
+    ``sqrt`` n.v axis, the sheen channel), saved by :func:`save_dfg` and loaded
+    with a check of those parameters (cached after the first call). Reading it
+    takes milliseconds where building it compiles and runs a program for
+    seconds; the renderer uses it when it needs a table and none is given.
+    Remade from the repository's root by::
+
+        from jaxpbr import ibl
+        ibl.save_dfg(ibl.dfg_lut(size=64), "jaxpbr/data/dfg_ggx_64.npz")
+
+    and tested to equal a fresh :func:`dfg_lut` to float32 rounding.
+
+    Returns:
+        The table.
+
+    Examples:
+        >>> table = shipped_dfg_table()
+        >>> table.size, table.num_samples, table.sheen is not None
+        (64, 1024, True)
+    """
+    # Eager even when first called inside a jit trace: the cache would otherwise
+    # keep the trace's tracers (a leak at the next call).
+    with jax.ensure_compile_time_eval():
+        return load_dfg(
+            _SHIPPED_DFG,
+            size=SHIPPED_DFG_SIZE,
+            num_samples=1024,
+            visibility="correlated",
+            sampling="edge",
+            sequence="hammersley",
+            n_dot_v_axis="sqrt",
+            sheen=True,
+            dtype="float32",
+        )
+
+
 # --------------------------------------------------------------------------------
 # Reference integrators
 # --------------------------------------------------------------------------------
@@ -1819,7 +1871,10 @@ def albedo_quadrature(
     """
     mu = jnp.asarray(n_dot_v)
     a = jnp.asarray(alpha)
-    dtype = jnp.result_type(mu, a, jnp.float32)
+    # At least float32; float64 for float64 inputs, Python floats included under
+    # x64 (a weakly typed float would give way to a float32 operand of
+    # jnp.result_type).
+    dtype = jnp.promote_types(jnp.result_type(mu, a), jnp.float32)
     batch = jnp.broadcast_shapes(mu.shape, a.shape)
     mu = jnp.broadcast_to(mu.astype(dtype), batch)
     width = (

@@ -1,0 +1,45 @@
+"""The DFG table shipped in jaxpbr/data against a fresh build."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from jaxpbr import ibl
+from jaxpbr.raster import deferred
+
+# Rebuilding the table reorders float32 arithmetic (XLA's optimisation level,
+# thread split): bit-identical at the default -O2 it was shipped from, at most
+# 5.6e-6 apart at -O0 (the suite's level), at grazing n.v where the G2/G1 ratio
+# is ill-conditioned; 100x below the table's 1024-point quadrature error.
+_REBUILD_ATOL = 2e-5
+
+
+def test_shipped_dfg_table_is_dfg_lut_at_size_64():
+    shipped = ibl.shipped_dfg_table()
+    built = ibl.dfg_lut(size=ibl.SHIPPED_DFG_SIZE)
+    assert shipped.parameters == built.parameters
+    for name in ("scale", "bias", "e_avg", "sheen"):
+        np.testing.assert_allclose(
+            np.asarray(getattr(shipped, name)),
+            np.asarray(getattr(built, name)),
+            rtol=0,
+            atol=_REBUILD_ATOL,
+            err_msg=name,
+        )
+
+
+def test_renderer_default_table_is_the_shipped_one_and_survives_jit():
+    # First requested inside a trace: the cached table must be concrete arrays,
+    # not that trace's tracers, or the next call would fail.
+    deferred._dfg_table.cache_clear()
+    ibl.shipped_dfg_table.cache_clear()
+
+    @jax.jit
+    def scale_sum(x):
+        return x * deferred._default_dfg_table().scale.sum()
+
+    first = scale_sum(1.0)
+    second = scale_sum(2.0)
+    assert deferred._default_dfg_table() is ibl.shipped_dfg_table()
+    np.testing.assert_allclose(float(second), 2.0 * float(first), rtol=1e-6)
