@@ -110,6 +110,44 @@ def orthonormal_basis(
     return t, bt
 
 
+def inverse_4x4(m: Float[ArrayLike, "*batch 4 4"]) -> Float[Array, "*batch 4 4"]:
+    """Inverse of 4x4 matrices by cofactors: the adjugate over the determinant.
+
+    The closed form of real-time engines (as GLM's ``inverse``): a few hundred
+    multiply-adds in one fused loop, against ``jnp.linalg.inv``'s pivoted LU
+    factorisation, which XLA compiles to a dozen separate loops for one camera
+    matrix. Meant for well-conditioned transforms (cameras, rigid and
+    projective matrices); a singular matrix gives infinities or NaN.
+    """
+    a = jnp.asarray(m)
+    e = [[a[..., i, j] for j in range(4)] for i in range(4)]
+
+    def cofactor(row: int, col: int) -> Array:
+        # (-1)^(row + col) times the 3x3 minor without `row` and `col`, expanded
+        # along its first row.
+        (r0, r1, r2) = [r for r in range(4) if r != row]
+        (c0, c1, c2) = [c for c in range(4) if c != col]
+        minor = (
+            e[r0][c0] * (e[r1][c1] * e[r2][c2] - e[r1][c2] * e[r2][c1])
+            - e[r0][c1] * (e[r1][c0] * e[r2][c2] - e[r1][c2] * e[r2][c0])
+            + e[r0][c2] * (e[r1][c0] * e[r2][c1] - e[r1][c1] * e[r2][c0])
+        )
+        return minor if (row + col) % 2 == 0 else -minor
+
+    cofactors = [[cofactor(i, j) for j in range(4)] for i in range(4)]
+    # The determinant by the first row's cofactors, so that m @ adj(m) / det is
+    # the identity to rounding.
+    det = (
+        e[0][0] * cofactors[0][0]
+        + e[0][1] * cofactors[0][1]
+        + e[0][2] * cofactors[0][2]
+        + e[0][3] * cofactors[0][3]
+    )
+    # inverse[i][j] = cofactor(j, i) / det: the transposed cofactor matrix.
+    rows = [jnp.stack([cofactors[j][i] for j in range(4)], axis=-1) for i in range(4)]
+    return jnp.stack(rows, axis=-2) * (1.0 / det)[..., None, None]
+
+
 def to_local(
     x: Float[ArrayLike, "*#batch 3"],
     t: Float[ArrayLike, "*#batch 3"],

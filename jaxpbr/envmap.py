@@ -436,7 +436,9 @@ def load_environment(
             f"{file}: {negative} negative texel value(s) (min {float(image.min())}); "
             "radiance must be non-negative"
         )
-    return jnp.asarray(image, dtype=dtype)
+    # device_put of the converted NumPy array: jnp.asarray would run (and first
+    # compile) a program per shape.
+    return jax.device_put(np.asarray(image, dtype=_float_dtype(dtype)))
 
 
 # --------------------------------------------------------------------------------
@@ -640,6 +642,62 @@ def _np_equirect_directions(height: int) -> np.ndarray:
     )
 
 
+def _texel_centres(n: int, dtype: np.dtype) -> Array:
+    # (2 i + 1) / n - 1 in (-1, 1): exact in binary floating point for a
+    # power-of-two n (an integer over a power of two), else within an ulp.
+    i = jnp.arange(n, dtype=dtype)
+    return (2.0 * i + 1.0) / n - 1.0
+
+
+# Texel grids (directions, border-gather tables) of up to this many texels are
+# baked into a traced caller as constants, which XLA folds into the operations
+# that follow them: at this size that compiles and runs faster than computing
+# them (a prefilter to 128^2 faces compiled in 15 s with its level grids baked,
+# 22 s with them computed). Larger grids are computed in the program from iota:
+# XLA folds constants through its slow HLO evaluator, and an equirect_to_cube to
+# 512^2 faces compiled for 28 s with its grid baked, 1 s computed (measured under
+# the same load).
+_MAX_BAKED_TEXELS = 1 << 15
+
+
+# Jitted with the size and dtype static, so that an eager call compiles one small
+# program.
+@functools.partial(jax.jit, static_argnames=("size", "dtype"))
+def _cube_directions(size: int, dtype: np.dtype) -> Array:
+    c = _texel_centres(size, dtype)
+    sc = jnp.broadcast_to(c[None, :], (size, size))
+    tc = jnp.broadcast_to(c[:, None], (size, size))
+    # Each face frame is axis-aligned: every component of N + s_c S + t_c T is
+    # one of +-1, +-s_c, +-t_c, and |N + s_c S + t_c T|^2 = 1 + s_c^2 + t_c^2.
+    inv_length = 1.0 / jnp.sqrt(1.0 + sc * sc + tc * tc)
+    terms = (jnp.ones_like(sc) * inv_length, sc * inv_length, tc * inv_length)
+    faces = []
+    for frame in _FACE_FRAMES:
+        components = []
+        for axis in range(3):
+            (which,) = np.flatnonzero(frame[:, axis])
+            components.append(float(frame[which, axis]) * terms[which])
+        faces.append(jnp.stack(components, axis=-1))
+    return jnp.stack(faces)
+
+
+@functools.partial(jax.jit, static_argnames=("height", "dtype"))
+def _equirect_directions(height: int, dtype: np.dtype) -> Array:
+    # theta per row and phi per column: 3 h transcendentals, not 2 h^2 each.
+    theta = (0.5 * math.pi) * (_texel_centres(height, dtype) + 1.0)
+    phi = math.pi * _texel_centres(2 * height, dtype)
+    sin_theta = jnp.sin(theta)[:, None]
+    shape = (height, 2 * height)
+    return jnp.stack(
+        [
+            sin_theta * jnp.cos(phi)[None, :],
+            jnp.broadcast_to(jnp.cos(theta)[:, None], shape),
+            sin_theta * jnp.sin(phi)[None, :],
+        ],
+        axis=-1,
+    )
+
+
 def cube_texel_directions(
     size: int, *, dtype: DTypeLike = jnp.float32
 ) -> Float[Array, "6 size size 3"]:
@@ -648,9 +706,14 @@ def cube_texel_directions(
     .. math:: \omega_{f,i,j} = \text{cube\_to\_direction}\left(f,\
        \frac{j + 1/2}{\text{size}},\ \frac{i + 1/2}{\text{size}}\right)
 
+    Up to 32768 texels, the float64 directions rounded to ``dtype`` (a
+    traced caller holds them as a constant); larger grids are computed in
+    ``dtype`` from the texel indices inside the caller's program (within 2
+    ulp of the float64 directions).
+
     Args:
         size: Texels per face edge, a static Python int.
-        dtype: Floating dtype of the result (computed in float64, then rounded).
+        dtype: Floating dtype of the result.
 
     Returns:
         Directions indexed ``[face, t, s]`` like the cube-map texels.
@@ -660,7 +723,9 @@ def cube_texel_directions(
         [0.0, 1.0, 0.0]
     """
     size = _check_size("size", size)
-    return jnp.asarray(_np_cube_directions(size), _float_dtype(dtype))
+    if 6 * size * size <= _MAX_BAKED_TEXELS:
+        return jnp.asarray(_np_cube_directions(size), _float_dtype(dtype))
+    return _cube_directions(size, _float_dtype(dtype))
 
 
 def equirect_texel_directions(
@@ -671,9 +736,15 @@ def equirect_texel_directions(
     .. math:: \omega_{i,j} = \text{equirect\_uv\_to\_direction}\left(\frac{j +
        1/2}{\text{width}},\ \frac{i + 1/2}{\text{height}}\right)
 
+    Up to 32768 texels, the float64 directions rounded to ``dtype`` (a
+    traced caller holds them as a constant); larger grids are computed in
+    ``dtype`` from the texel indices inside the caller's program (sines and
+    cosines per row and per column, within a few ulp of the float64
+    directions).
+
     Args:
         height: Rows of the map, a static Python int.
-        dtype: Floating dtype of the result (computed in float64, then rounded).
+        dtype: Floating dtype of the result.
 
     Returns:
         Directions indexed ``[row, column]``.
@@ -683,7 +754,9 @@ def equirect_texel_directions(
         [0.0, 0.0, 1.0]
     """
     height = _check_size("height", height)
-    return jnp.asarray(_np_equirect_directions(height), _float_dtype(dtype))
+    if 2 * height * height <= _MAX_BAKED_TEXELS:
+        return jnp.asarray(_np_equirect_directions(height), _float_dtype(dtype))
+    return _equirect_directions(height, _float_dtype(dtype))
 
 
 def _np_cube_solid_angles(size: int) -> np.ndarray:
@@ -738,7 +811,9 @@ def cube_texel_solid_angles(
         12.56637
     """
     size = _check_size("size", size)
-    return jnp.asarray(_np_cube_solid_angles(size), _float_dtype(dtype))
+    # Every face is the same: one face is the constant, broadcast in the program.
+    face = jnp.asarray(_np_cube_solid_angles(size)[0], _float_dtype(dtype))
+    return jnp.broadcast_to(face, (6, size, size))
 
 
 def equirect_texel_solid_angles(
@@ -770,9 +845,10 @@ def equirect_texel_solid_angles(
     """
     height = _check_size("height", height)
     rows = _np_equirect_row_solid_angles(height)
-    return jnp.asarray(
-        np.broadcast_to(rows[:, None], (height, 2 * height)), _float_dtype(dtype)
-    )
+    # Broadcast in the program: a traced caller holds the (height,) column as a
+    # constant, not the (height, width) image of it.
+    column = jnp.asarray(rows[:, None], _float_dtype(dtype))
+    return jnp.broadcast_to(column, (height, 2 * height))
 
 
 # --------------------------------------------------------------------------------
@@ -840,8 +916,12 @@ def lookup_equirect(
         col = jnp.where(across, jnp.mod(c + width // 2, width), c)
         return flat[row * width + col]
 
-    top = _lerp(fetch(r0, c0), fetch(r0, c1), fx)
-    bottom = _lerp(fetch(r1, c0), fetch(r1, c1), fx)
+    # The four taps in one gather (one fused loop to compile, not four).
+    taps = fetch(
+        jnp.stack([r0, r0, r1, r1], axis=-1), jnp.stack([c0, c1, c0, c1], axis=-1)
+    )
+    top = _lerp(taps[..., 0, :], taps[..., 1, :], fx)
+    bottom = _lerp(taps[..., 2, :], taps[..., 3, :], fx)
     return _lerp(top, bottom, fy)
 
 
@@ -917,14 +997,141 @@ def _np_direction_to_cube(d: np.ndarray) -> tuple[np.ndarray, ...]:
     return face, 0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0)
 
 
+# The border texels of a padded face, by edge: padded (row, column) of the k-th
+# border texel (k = 0 .. size - 1) of the top, bottom, left and right edge.
+def _edge_texels(size: int, edge: int, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    last = size + 1
+    fixed = np.full_like(k, (0, last, 0, last)[edge])
+    return (fixed, k + 1) if edge < 2 else (k + 1, fixed)
+
+
+# How a row or column index of a neighbour's texel follows k along an edge.
+_EDGE_FORMS = ("first", "last", "along", "reverse")
+
+
+def _edge_form(form: str, size: int, k: Any) -> Any:
+    return {
+        "first": 0 * k,
+        "last": 0 * k + (size - 1),
+        "along": k,
+        "reverse": (size - 1) - k,
+    }[form]
+
+
+@functools.cache
+def _edge_maps() -> tuple[tuple[int, int, int, str, str], ...]:
+    """``(face, edge, neighbour, row form, column form)`` of the 24 face edges.
+
+    The texel a border texel copies (:func:`_border_sources`, from the float64
+    projection of its centre) is the neighbour face's first or last row or
+    column, at ``k`` or ``size - 1 - k`` along the edge: the cube's adjacency,
+    read off the projection at two sizes so that each index is one of
+    :data:`_EDGE_FORMS` of ``k`` for every size.
+    """
+    maps = []
+    for face in range(6):
+        for edge in range(4):
+            candidates = None
+            for size in (4, 5):
+                table = _border_sources(size)[0].reshape(6, size + 2, size + 2)
+                k = np.arange(size)
+                source = table[(face, *_edge_texels(size, edge, k))]
+                neighbour, rest = np.divmod(source, size * size)
+                row, col = np.divmod(rest, size)
+                assert np.all(neighbour == neighbour[0])
+                found = {
+                    (int(neighbour[0]), r, c)
+                    for r in _EDGE_FORMS
+                    for c in _EDGE_FORMS
+                    if np.array_equal(_edge_form(r, size, k), row)
+                    and np.array_equal(_edge_form(c, size, k), col)
+                }
+                candidates = found if candidates is None else candidates & found
+            assert candidates is not None and len(candidates) == 1
+            ((neighbour_face, row_form, col_form),) = candidates
+            maps.append((face, edge, neighbour_face, row_form, col_form))
+    return tuple(maps)
+
+
+# Offset and slope of each form: index = offset + slope k, offset in units of
+# size - 1.
+_FORM_COEFFICIENTS = {
+    "first": (0, 0),
+    "last": (1, 0),
+    "along": (0, 1),
+    "reverse": (1, -1),
+}
+
+
+# In the program, from iota and the 24 edge maps: no (6 (size + 2)^2,) index
+# table is baked into every program that pads a cube (6.3 MB at 512^2 faces).
+@functools.partial(jax.jit, static_argnames=("size",))
+def _padded_sources(size: int) -> Array:
+    k = jnp.arange(size, dtype=jnp.int32)[None, :]
+    rows = np.zeros((4, 6, 5), np.int64)  # edge, face: neighbour, row, column
+    for face, edge, neighbour, row_form, col_form in _edge_maps():
+        rows[edge, face] = (neighbour, *_FORM_COEFFICIENTS[row_form], 0, 0)
+        rows[edge, face, 3:] = _FORM_COEFFICIENTS[col_form]
+
+    def edge_sources(edge: int) -> Array:
+        # (6, size): the flat index of the texel each border texel of `edge` copies.
+        n, ar, br, ac, bc = (
+            np.asarray(rows[edge, :, m : m + 1], np.int32) for m in range(5)
+        )
+        last = size - 1
+        return (n * size + ar * last + br * k) * size + ac * last + bc * k
+
+    top, bottom, left, right = (edge_sources(e) for e in range(4))
+    faces = jnp.arange(6, dtype=jnp.int32)[:, None, None]
+    inner = jnp.arange(size, dtype=jnp.int32)
+    own = (faces * size + inner[None, :, None]) * size + inner[None, None, :]
+    middle = jnp.concatenate([left[:, :, None], own, right[:, :, None]], axis=2)
+    # The corners are placeholders (texel 0): _pad_faces overwrites them.
+    corner = jnp.zeros((6, 1), jnp.int32)
+    top_row = jnp.concatenate([corner, top, corner], axis=1)[:, None, :]
+    bottom_row = jnp.concatenate([corner, bottom, corner], axis=1)[:, None, :]
+    table = jnp.concatenate([top_row, middle, bottom_row], axis=1)
+    return table.reshape(-1)
+
+
+@functools.cache
+def _border_corners(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(corner_position, corner_sources)`` of :func:`_border_sources`, by the maps."""
+    p = size + 2
+    edges = {(f, e): (n, r, c) for f, e, n, r, c in _edge_maps()}
+
+    def border(face: int, edge: int, k: int) -> int:
+        neighbour, row_form, col_form = edges[(face, edge)]
+        row = _edge_form(row_form, size, k)
+        col = _edge_form(col_form, size, k)
+        return (neighbour * size + row) * size + col
+
+    corners = []
+    corner_sources = []
+    for f in range(6):
+        for i, j in ((0, 0), (0, p - 1), (p - 1, 0), (p - 1, p - 1)):
+            ii_in = 1 if i == 0 else p - 2
+            jj_in = 1 if j == 0 else p - 2
+            corners.append((f * p + i) * p + j)
+            own = (f * size + ii_in - 1) * size + jj_in - 1
+            along_row = border(f, 0 if i == 0 else 1, jj_in - 1)
+            along_col = border(f, 2 if j == 0 else 3, ii_in - 1)
+            corner_sources.append([own, along_row, along_col])
+    return np.asarray(corners, np.int32), np.asarray(corner_sources, np.int32)
+
+
 def _pad_faces(faces: Array) -> Array:
     """Faces with their seamless one-texel border, flattened: ``(6 (S+2)^2, C)``."""
     size = int(faces.shape[1])
     channels = int(faces.shape[-1])
-    source, corner_position, corner_sources = _border_sources(size)
+    corner_position, corner_sources = _border_corners(size)
     flat = faces.reshape(6 * size * size, channels)
-    # int32 index arrays, whatever the x64 mode (the tables are cached across it).
-    padded = flat[jnp.asarray(source, jnp.int32)]
+    if 6 * (size + 2) ** 2 <= _MAX_BAKED_TEXELS:
+        # int32 whatever the x64 mode (the tables are cached across it).
+        source = jnp.asarray(_border_sources(size)[0], jnp.int32)
+    else:
+        source = _padded_sources(size)
+    padded = flat[source]
     c = flat[jnp.asarray(corner_sources, jnp.int32)]  # (24, 3, channels)
     # Mean of three as c0 + ((c1 - c0) + (c2 - c0)) / 3: exact for a constant.
     mean = c[:, 0] + ((c[:, 1] - c[:, 0]) + (c[:, 2] - c[:, 0])) / 3.0
@@ -1072,8 +1279,10 @@ def _cube_bilinear(
     fy = jnp.clip(y - y0, 0.0, 1.0)
     p = jnp.asarray(size) + 2
     base = offset + (face * p + y0.astype(jnp.int32)) * p + x0.astype(jnp.int32)
-    top = _lerp(padded[base], padded[base + 1], fx)
-    bottom = _lerp(padded[base + p], padded[base + p + 1], fx)
+    # The four taps in one gather (one fused loop to compile, not four).
+    taps = padded[jnp.stack([base, base + 1, base + p, base + p + 1], axis=-1)]
+    top = _lerp(taps[..., 0, :], taps[..., 1, :], fx)
+    bottom = _lerp(taps[..., 2, :], taps[..., 3, :], fx)
     return _lerp(top, bottom, fy)
 
 
@@ -1166,9 +1375,16 @@ def lookup_cube_trilinear(
     frac = jnp.clip(level - m0.astype(dtype), 0.0, 1.0)
     size_table = jnp.asarray(sizes, jnp.int32)
     offset_table = jnp.asarray(offsets, jnp.int32)
-    lo = _cube_bilinear(cube.padded, face, s, t, size_table[m0], offset_table[m0])
-    hi = _cube_bilinear(cube.padded, face, s, t, size_table[m1], offset_table[m1])
-    return _lerp(lo, hi, frac)
+    # Both levels along a new axis: their eight taps are one gather.
+    both = _cube_bilinear(
+        cube.padded,
+        face[..., None],
+        s[..., None],
+        t[..., None],
+        jnp.stack([size_table[m0], size_table[m1]], axis=-1),
+        jnp.stack([offset_table[m0], offset_table[m1]], axis=-1),
+    )
+    return _lerp(both[..., 0, :], both[..., 1, :], frac)
 
 
 # --------------------------------------------------------------------------------
@@ -1210,7 +1426,7 @@ def equirect_to_cube(
     dtype = _image_dtype(image)
     _check_equirect(image)
     size = _check_size("size", size)
-    directions = jnp.asarray(_np_cube_directions(size), dtype)
+    directions = cube_texel_directions(size, dtype=dtype)
     return lookup_equirect(image.astype(dtype), directions)
 
 
@@ -1247,7 +1463,7 @@ def cube_to_equirect(
     faces = faces.astype(dtype)
     size = _check_faces(faces)
     height = _check_size("height", height)
-    directions = jnp.asarray(_np_equirect_directions(height), dtype)
+    directions = equirect_texel_directions(height, dtype=dtype)
     face, s, t = direction_to_cube(directions)
     return _cube_bilinear(_pad_faces(faces), face, s, t, size, 0)
 

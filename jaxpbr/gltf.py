@@ -66,7 +66,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
@@ -1148,12 +1147,15 @@ def load_gltf(
         blend_materials=blend,
         ignored=tuple(sorted(ignored)),
     )
+    # jax.device_put, not jnp.asarray: outside a trace, jnp.asarray of a NumPy
+    # array runs (and first compiles) a program per shape and dtype, 20-30 ms
+    # each, which was most of the loading time of a small asset.
     materials = object.__new__(SceneMaterials)
     for k, v in mat_rows.items():
-        object.__setattr__(materials, k, jnp.asarray(v))
+        object.__setattr__(materials, k, jax.device_put(v))
     out = object.__new__(Scene)
     for k, v in geometry.items():
-        object.__setattr__(out, k, jnp.asarray(v))
+        object.__setattr__(out, k, jax.device_put(v))
     object.__setattr__(out, "materials", materials)
     object.__setattr__(out, "images", images)
     object.__setattr__(out, "lights", _lights_pytree(lights_out))
@@ -1427,7 +1429,7 @@ def _lights_pytree(lights: list[dict[str, Any]]) -> Lights:
         rows = [row[name] for row in lights]
         dtype = np.int32 if name == "kind" else np.float32
         a = np.asarray(rows, dtype).reshape(len(rows), *shapes.get(name, ()))
-        object.__setattr__(out, name, jnp.asarray(a))
+        object.__setattr__(out, name, jax.device_put(a))
     return out
 
 
@@ -1437,16 +1439,16 @@ def _cameras_pytree(cams: list[tuple[np.ndarray, np.ndarray, bool]]) -> Cameras:
     object.__setattr__(
         out,
         "view",
-        jnp.asarray(np.asarray([c[0] for c in cams], np.float32).reshape(n, 4, 4)),
+        jax.device_put(np.asarray([c[0] for c in cams], np.float32).reshape(n, 4, 4)),
     )
     object.__setattr__(
         out,
         "projection",
-        jnp.asarray(np.asarray([c[1] for c in cams], np.float32).reshape(n, 4, 4)),
+        jax.device_put(np.asarray([c[1] for c in cams], np.float32).reshape(n, 4, 4)),
     )
     object.__setattr__(
         out,
         "perspective",
-        jnp.asarray(np.asarray([c[2] for c in cams], bool).reshape(n)),
+        jax.device_put(np.asarray([c[2] for c in cams], bool).reshape(n)),
     )
     return out

@@ -985,7 +985,9 @@ def load_ltc(
     ]
     if stale:
         raise ValueError(f"stale LTC table {path}:\n" + "\n".join(stale))
-    children = [jnp.asarray(arrays[name]) for name in _LTC_DATA]
+    # device_put, not jnp.asarray, which would run (and first compile) a program
+    # per shape outside a trace.
+    children = [jax.device_put(arrays[name]) for name in _LTC_DATA]
     meta = (int(stored["max_iterations"]), str(stored["loss"]))
     return _unflatten(meta, children)
 

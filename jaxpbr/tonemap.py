@@ -25,6 +25,7 @@ Inverses: :func:`reinhard_inverse`, :func:`aces_narkowicz2016_inverse` and
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Callable, Mapping, Sequence
 from typing import Literal, TypeAlias
@@ -927,6 +928,24 @@ def _display(
         np.isfinite(exposure) & (np.asarray(exposure) >= 0)
     ):
         raise ValueError(f"exposure must be finite and >= 0, got {exposure!r}")
+    return _display_program(
+        x, noise, exposure, params, method=method, bit_depth=bit_depth
+    )
+
+
+# One program per curve, bit depth and shape: display is mostly called eagerly on
+# a whole image, where each of its few dozen operations would otherwise be
+# compiled and run as a program of its own (and read and write the image again).
+@functools.partial(jax.jit, static_argnames=("method", "bit_depth"))
+def _display_program(
+    x: Array,
+    noise: Array | None,
+    exposure: Scalar,
+    params: Mapping[str, Scalar] | None,
+    *,
+    method: str,
+    bit_depth: int,
+) -> Array:
     encoded = color.srgb_encode(
         _clip01(tonemap(exposure * x, method=method, params=params))
     )

@@ -16,7 +16,6 @@ primitive again per shape).
 from __future__ import annotations
 
 import functools
-import glob
 import itertools
 import math
 from pathlib import Path
@@ -27,13 +26,19 @@ import jaxtyping
 import numpy as np
 import pytest
 import scipy.stats
+from _shared_data import HDR_MAPS, hdr_map_params
 from _tolerances import atol, monte_carlo_atol, rtol
 from jax.test_util import check_grads
 
-from jaxpbr import color, envmap, io, sampling
+from jaxpbr import color, demo, envmap, io, sampling
 
-REPO = Path(__file__).resolve().parents[1]
-REAL_MAPS = sorted(glob.glob(str(REPO.parent / "shared" / "data" / "hdri_*" / "*.hdr")))
+# The smallest real map of the shared data (512 x 256) but the synthetic spot map,
+# whose 3 lit texels make a single chi-square bin; without the shared data, the map
+# the package ships (256 x 128).
+_SAMPLED_MAPS = sorted(
+    (p for p in HDR_MAPS if "spot" not in p.stem.lower()),
+    key=lambda p: p.stat().st_size,
+)[:1]
 
 CHI2_MIN_EXPECTED = 5.0
 CHI2_SIGNIFICANCE = 1e-3
@@ -957,9 +962,8 @@ def test_pytrees_flatten_and_pass_through_jit() -> None:
 # --------------------------------------------------------------------------------
 
 
-@pytest.mark.skipif(not REAL_MAPS, reason="../shared/data/hdri_* is not present")
-@pytest.mark.parametrize("path", REAL_MAPS, ids=lambda p: Path(p).stem)
-def test_load_real_environment(path: str) -> None:
+@pytest.mark.parametrize("path", hdr_map_params())
+def test_load_real_environment(path: Path) -> None:
     env = envmap.load_environment(path)
     h, w, c = env.shape
     assert c == 3 and w == 2 * h and 256 <= h <= 512 and env.dtype == jnp.float32
@@ -967,13 +971,12 @@ def test_load_real_environment(path: str) -> None:
     assert np.isfinite(host).all() and (host >= 0).all() and host.max() > 0
 
 
-@pytest.mark.skipif(not REAL_MAPS, reason="../shared/data/hdri_* is not present")
-def test_sampling_a_real_environment() -> None:
-    # The smallest real map (512 x 256): the texel-sum integral by environment
-    # sampling, and a chi-square test over 16 x 32 blocks of 16 x 16 texels.
-    # (Not the synthetic spot map: its 3 lit texels make a single chi-square bin.)
-    maps = [p for p in REAL_MAPS if "spot" not in Path(p).stem.lower()] or REAL_MAPS
-    path = min(maps, key=lambda p: Path(p).stat().st_size)
+@pytest.mark.parametrize(
+    "path", hdr_map_params(_SAMPLED_MAPS, fallback=Path(str(demo.ENVIRONMENT)))
+)
+def test_sampling_a_real_environment(path: Path) -> None:
+    # The texel-sum integral by environment sampling, and a chi-square test over
+    # 16 x 32 blocks of texels (16 x 16 of a 512 x 256 map).
     image = np.asarray(envmap.load_environment(path), np.float64)
     height = image.shape[0]
     _check_monte_carlo_integral(image, seed=24)

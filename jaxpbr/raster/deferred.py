@@ -60,7 +60,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxpbr import brdf, envmap, gltf, ibl, ltc
-from jaxpbr._math import dot, safe_normalize, squared_norm
+from jaxpbr._math import dot, inverse_4x4, safe_normalize, squared_norm
 from jaxpbr.raster import shadow
 from jaxpbr.raster._pytree import register
 from jaxpbr.raster.antialias import antialias
@@ -266,15 +266,18 @@ class Environment:
     intensity: Float[Array, ""]
 
 
-# Size of the DFG table built when none is given: 64 x 64 keeps the furnace
-# within 1 % for n.v >= 0.05 (docs/results.md) and builds in seconds.
-_DEFAULT_DFG_SIZE = 64
+# Size of the DFG table used when none is given: 64 x 64 keeps the furnace
+# within 1 % for n.v >= 0.05 (docs/results.md), and is the size shipped.
+_DEFAULT_DFG_SIZE = ibl.SHIPPED_DFG_SIZE
 
 
 @functools.cache
 def _dfg_table(size: int) -> ibl.DFGTable:
-    # Built once per process and size, eagerly even when first needed inside a jit
-    # trace (a cached tracer would leak out of it).
+    # The shipped table at the default size (read in milliseconds; building it
+    # compiles for seconds); other sizes are built once per process, eagerly
+    # even when first needed inside a jit trace (a cached tracer would leak).
+    if size == ibl.SHIPPED_DFG_SIZE:
+        return ibl.shipped_dfg_table()
     with jax.ensure_compile_time_eval():
         return ibl.dfg_lut(size=size)
 
@@ -347,8 +350,9 @@ def prepare_environment(
         prefilter_size: Face size of the prefiltered cube (a power of two).
         num_samples: GGX samples per prefiltered texel.
         irradiance: A name in :data:`IRRADIANCE_MODES`.
-        dfg_size: Size of the DFG table used when ``dfg_table`` is ``None`` (built
-            once per process and size).
+        dfg_size: Size of the DFG table used when ``dfg_table`` is ``None``
+            (:func:`jaxpbr.ibl.shipped_dfg_table` at its size, else built once
+            per process and size).
         dfg_table: A DFG table to reuse (needs the sheen column for sheen
             materials).
 
@@ -775,7 +779,7 @@ def camera_rays(
     """
     height, width = resolution
     vp = jnp.asarray(view_projection)
-    inverse = jnp.linalg.inv(vp)
+    inverse = inverse_4x4(vp)
     xs = (jnp.arange(width, dtype=vp.dtype) + 0.5) / width * 2.0 - 1.0
     ys = 1.0 - (jnp.arange(height, dtype=vp.dtype) + 0.5) / height * 2.0
     gx, gy = jnp.meshgrid(xs, ys)
@@ -801,11 +805,48 @@ def scene_bounds(
         ``(centre, radius)``: the centre of the axis-aligned bounding box of the
         vertices and the largest distance from it to a vertex.
     """
-    lo = jnp.min(scene.positions, axis=0)
-    hi = jnp.max(scene.positions, axis=0)
+    return _bounds(scene.positions)
+
+
+# Camera set-up runs eagerly, before a render; as one program each it compiles
+# once, instead of once per operation (each eager operation on a new shape is a
+# program of its own, 20-30 ms to compile).
+@jax.jit
+def _bounds(positions: Array) -> tuple[Array, Array]:
+    lo = jnp.min(positions, axis=0)
+    hi = jnp.max(positions, axis=0)
     centre = 0.5 * (lo + hi)
-    radius = jnp.sqrt(jnp.max(squared_norm(scene.positions - centre[None, :])))
+    radius = jnp.sqrt(jnp.max(squared_norm(positions - centre[None, :])))
     return centre, radius
+
+
+@functools.partial(jax.jit, static_argnames=("num_views",))
+def _orbit(
+    centre: Array,
+    distance: Array,
+    elevation: Array,
+    start_azimuth: Array,
+    fov_y: Array,
+    aspect: Array,
+    near: Array,
+    far: Array,
+    *,
+    num_views: int,
+) -> tuple[Array, Array]:
+    phi = start_azimuth + 2.0 * math.pi * jnp.arange(num_views) / num_views
+    offset = jnp.stack(
+        [
+            jnp.sin(phi) * jnp.cos(elevation),
+            jnp.full_like(phi, 1.0) * jnp.sin(elevation),
+            jnp.cos(phi) * jnp.cos(elevation),
+        ],
+        axis=-1,
+    )
+    eyes = centre[None, :] + distance * offset
+    up = jnp.array([0.0, 1.0, 0.0])
+    views = look_at(eyes, jnp.broadcast_to(centre, eyes.shape), up)
+    proj = perspective(fov_y, aspect, near, far)
+    return views, jnp.broadcast_to(proj, views.shape)
 
 
 def orbit_cameras(
@@ -849,23 +890,14 @@ def orbit_cameras(
         raise ValueError(f"num_views must be >= 1, got {num_views}")
     if not distance > 0:
         raise ValueError(f"distance must be > 0, got {distance}")
-    c = jnp.asarray(centre, jnp.float32)
-    phi = start_azimuth + 2.0 * math.pi * jnp.arange(num_views) / num_views
-    offset = jnp.stack(
-        [
-            jnp.sin(phi) * math.cos(elevation),
-            jnp.full_like(phi, math.sin(elevation)),
-            jnp.cos(phi) * math.cos(elevation),
-        ],
-        axis=-1,
-    )
-    eyes = c[None, :] + distance * offset
-    up = jnp.array([0.0, 1.0, 0.0])
-    views = look_at(eyes, jnp.broadcast_to(c, eyes.shape), up)
     near = distance / 100.0 if near is None else near
     far = distance * 100.0 if far is None else far
-    proj = perspective(fov_y, aspect, near, far)
-    return views, jnp.broadcast_to(proj, views.shape)
+    scalars = (distance, elevation, start_azimuth, fov_y, aspect, near, far)
+    return _orbit(
+        jnp.asarray(centre, jnp.float32),
+        *(np.float32(x) for x in scalars),
+        num_views=num_views,
+    )
 
 
 def scene_camera(
@@ -892,11 +924,12 @@ def scene_camera(
     if count and index is None:
         index = 0
     if index is not None:
-        view = scene.cameras.view[index]
-        proj = scene.cameras.projection[index]
-        if bool(scene.cameras.perspective[index]):
-            proj = proj.at[0, 0].set(proj[1, 1] / aspect)
-        return view, proj
+        # In NumPy: a few scalar edits, not worth a program each.
+        view = np.asarray(scene.cameras.view)[index]
+        proj = np.array(np.asarray(scene.cameras.projection)[index])
+        if bool(np.asarray(scene.cameras.perspective)[index]):
+            proj[0, 0] = proj[1, 1] / aspect
+        return jax.device_put(view), jax.device_put(proj)
     views, projs = orbit_scene(scene, num_views=1, aspect=aspect)
     return views[0], projs[0]
 

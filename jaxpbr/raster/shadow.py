@@ -748,19 +748,26 @@ def shadow_visibility(
         jnp.arange(num_maps, dtype=jnp.int32).reshape(map_batch) * (height * width),
         nd,
     )
+    # All (2 r + 1)^2 taps along a last axis, read by one gather (one fused loop
+    # to compile, not one per tap), then summed tap by tap in row-major order.
+    taps = [(i, j) for i in range(2 * r + 1) for j in range(2 * r + 1)]
+    tap_shape = (1,) * nd + (len(taps),)
+    row = row0[..., None] + jnp.asarray([i for i, _ in taps], jnp.int32).reshape(
+        tap_shape
+    )
+    col = col0[..., None] + jnp.asarray([j for _, j in taps], jnp.int32).reshape(
+        tap_shape
+    )
+    in_map = (row >= 0) & (row < height) & (col >= 0) & (col < width)
+    index = jnp.where(in_map, base[..., None] + row * width + col, 0)
+    d = jnp.where(in_map, flat[index], 1.0)
     # Lit weight over total weight (rather than over 1): the weights' rounding
     # cancels, so a fully lit point is exactly 1 and a fully shadowed one 0.
     lit = jnp.zeros(batch, dtype)
     total = jnp.zeros(batch, dtype)
-    for i in range(2 * r + 1):
-        row = row0 + i
-        for j in range(2 * r + 1):
-            col = col0 + j
-            in_map = (row >= 0) & (row < height) & (col >= 0) & (col < width)
-            index = jnp.where(in_map, base + row * width + col, 0)
-            d = jnp.where(in_map, flat[index], 1.0)
-            w = weight(i, fv) * weight(j, fu)
-            lit = lit + jnp.where(z_cmp <= d, w, 0.0)
-            total = total + w
+    for k, (i, j) in enumerate(taps):
+        w = weight(i, fv) * weight(j, fu)
+        lit = lit + jnp.where(z_cmp <= d[..., k], w, 0.0)
+        total = total + w
     vis = jnp.clip(_math.safe_div(lit, total), 0.0, 1.0)
     return jnp.where(inside, vis, jnp.ones_like(vis))
