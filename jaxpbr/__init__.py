@@ -29,6 +29,7 @@ from jaxpbr.brdf import shade_punctual as shade_punctual
 from jaxpbr.brdf import (
     visibility_smith_ggx_correlated as visibility_smith_ggx_correlated,
 )
+from jaxpbr.compilation import enable_compilation_cache as enable_compilation_cache
 
 __version__ = "0.1.0"
 
@@ -37,6 +38,7 @@ __all__ = [
     "SpecularGlossinessMaterial",
     "brdf",
     "color",
+    "enable_compilation_cache",
     "envmap",
     "evaluate",
     "evaluate_cosine",

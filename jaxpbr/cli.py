@@ -9,6 +9,17 @@ linear HDR radiance as OpenEXR when the output name ends in ``.exr``. With
 with a progress bar, into ``NAME_000.png``, ``NAME_001.png``, ... Errors are
 reported in one line (``error: ...``) with exit status 2.
 
+Compiled programs are kept in JAX's persistent compilation cache
+(:func:`jaxpbr.enable_compilation_cache`), so that a second run skips most of the
+compilation: by default in ``$XDG_CACHE_HOME/jaxpbr/jax`` (``~/.cache/jaxpbr/jax``).
+The environment variable ``JAXPBR_COMPILATION_CACHE`` names another directory, or
+turns the cache off when it is ``0``, ``off``, ``false``, ``no`` or empty (``1``,
+``on``, ``true`` and ``yes`` mean the default directory; case and surrounding spaces
+do not matter); ``--no-cache`` turns it off for one run. A cache directory that JAX
+was given already (``JAX_COMPILATION_CACHE_DIR``) is left in use, whatever these
+say. A directory that cannot be written gives one ``warning:`` line and a run
+without the cache. Deleting the directory clears the cache.
+
 Examples::
 
     python -m jaxpbr render -o out/demo.png
@@ -22,17 +33,18 @@ from __future__ import annotations
 import argparse
 import importlib.resources
 import math
+import os
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxpbr import envmap, gltf, tonemap
+from jaxpbr import compilation, envmap, gltf, tonemap
 from jaxpbr import io as jio
 from jaxpbr.raster import deferred
 
@@ -48,6 +60,13 @@ _ENVIRONMENT = (
 # progress bar moves and a 1024^2 batch stays within a few GiB.
 _VIEWS_PER_BATCH = 4
 _BAR_WIDTH = 30
+
+# The environment variable that chooses the compilation cache, and its values (after
+# stripping and lowering case) that turn the cache off or mean the default
+# directory; any other value is a directory.
+_CACHE_VARIABLE = "JAXPBR_COMPILATION_CACHE"
+_CACHE_OFF = frozenset({"", "0", "off", "false", "no"})
+_CACHE_DEFAULT = frozenset({"1", "on", "true", "yes"})
 
 
 # Compiled once per process and shape; the scene, lights, maps and environment
@@ -84,6 +103,13 @@ def _parser() -> argparse.ArgumentParser:
         "render",
         help="render a glTF asset to PNG or EXR",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
+        epilog="Compiled programs are cached in "
+        f"{compilation.default_cache_dir()} (the default, $XDG_CACHE_HOME/jaxpbr/jax "
+        "or ~/.cache/jaxpbr/jax), or in the "
+        f"directory {_CACHE_VARIABLE} names; {_CACHE_VARIABLE}=off (or 0, false, "
+        "no, empty) or --no-cache turns the cache off. A cache directory given to "
+        "JAX (JAX_COMPILATION_CACHE_DIR) is used as it is. Delete the directory to "
+        "clear the cache.",
     )
     r.add_argument(
         "asset", nargs="?", type=Path, help="glTF file (default: the demo scene)"
@@ -117,7 +143,35 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--samples", type=int, default=64, help="prefilter samples per texel"
     )
+    r.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="run without the compilation cache (one given to JAX itself, by "
+        "JAX_COMPILATION_CACHE_DIR, stays in use)",
+    )
     return parser
+
+
+def _compilation_cache(args: argparse.Namespace, stream: Any) -> None:
+    """Turns on the persistent compilation cache unless told not to."""
+    # A directory JAX already has (JAX_COMPILATION_CACHE_DIR, a caller's own
+    # configuration, the test suite's shared cache) stays in use, unchanged.
+    if args.no_cache or jax.config.values["jax_compilation_cache_dir"] is not None:
+        return
+    setting = os.environ.get(_CACHE_VARIABLE)
+    word = None if setting is None else setting.strip().lower()
+    if word in _CACHE_OFF:
+        return
+    path = None if word is None or word in _CACHE_DEFAULT else setting
+    # The warning for an unusable directory becomes a line of the command's output.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            compilation.enable_compilation_cache(path=path)
+        except ValueError as error:
+            raise _UsageError(f"{_CACHE_VARIABLE}: {error}") from None
+    for warning in caught:
+        stream.write(f"warning: {warning.message}\n")
 
 
 def _environment(args: argparse.Namespace) -> deferred.Environment | None:
@@ -207,7 +261,9 @@ def _render(args: argparse.Namespace, stream: Any) -> list[Path]:
         raise _UsageError(str(error)) from None
     width, height = args.size
     environment = _environment(args)
-    views, projections = _cameras(scene, args, width / height)
+    # Host arrays: the batches below are cut and padded in NumPy (as JAX operations
+    # outside a program, each would be compiled on its own first).
+    views, projections = (np.asarray(m) for m in _cameras(scene, args, width / height))
     lights = scene.lights if int(scene.lights.kind.shape[0]) else None
     shadows = None
     if lights is not None and args.shadow_size:
@@ -219,7 +275,7 @@ def _render(args: argparse.Namespace, stream: Any) -> list[Path]:
         f"{args.views} view(s) at {width}x{height}\n"
     )
 
-    def frames(view: jax.Array, projection: jax.Array) -> deferred.Frame:
+    def frames(view: np.ndarray, projection: np.ndarray) -> deferred.Frame:
         return _render_scene(
             scene,
             view,
@@ -240,9 +296,9 @@ def _render(args: argparse.Namespace, stream: Any) -> list[Path]:
         count = chunk.stop - chunk.start
         # A short last chunk is padded so that one program serves every chunk.
         pad = batch - count
-        v = jnp.concatenate([views[chunk], jnp.repeat(views[-1:], pad, axis=0)])
-        p = jnp.concatenate(
-            [projections[chunk], jnp.repeat(projections[-1:], pad, axis=0)]
+        v = np.concatenate([views[chunk], np.repeat(views[-1:], pad, axis=0)])
+        p = np.concatenate(
+            [projections[chunk], np.repeat(projections[-1:], pad, axis=0)]
         )
         radiance = np.asarray(frames(v, p).radiance[:count])
         for k in range(count):
@@ -271,6 +327,7 @@ def main(argv: Sequence[str] | None = None, *, stream: Any = None) -> int:
     out = sys.stderr if stream is None else stream
     args = _parser().parse_args(argv)
     try:
+        _compilation_cache(args, out)
         paths = _render(args, out)
     except _UsageError as error:
         out.write(f"error: {error}\n")

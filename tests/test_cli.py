@@ -18,6 +18,14 @@ from jaxpbr import io as jio
 FAST = ["--size", "32x24", "--env", "none", "--shadow-size", "64"]
 
 
+@pytest.fixture(autouse=True)
+def _no_default_cache(monkeypatch):
+    # cli.main runs in the test process: without a cache directory given to JAX (the
+    # Makefile gives one), the command would set the user's cache directory for the
+    # rest of the session. tests/test_compilation.py tests the cache in subprocesses.
+    monkeypatch.setenv("JAXPBR_COMPILATION_CACHE", "off")
+
+
 def run(*args):
     out = io.StringIO()
     status = cli.main(["render", *args], stream=out)
