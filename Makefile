@@ -45,8 +45,8 @@ LINT_PATHS := $(wildcard jaxpbr tests benchmarks notebooks)
 SITE_DIR ?= site
 BENCHMARKS ?= $(wildcard benchmarks/bench_*.py)
 
-.PHONY: help venv demo test suite test-fast test-jax-min test-jax-min-full test-gpu lint format types unit doctest \
-	notebooks notebooks-sync docs bench clean distclean
+.PHONY: help venv demo test suite test-fast test-shared-data test-jax-min test-jax-min-full test-gpu lint format \
+	types unit doctest notebooks notebooks-sync docs bench clean distclean
 
 help: ## List the targets.
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | expand -t 18
@@ -63,7 +63,7 @@ demo: $(STAMP) ## Render the bundled glTF scene (IBL, shadowed sun and spot) and
 	$(BIN)/python -m jaxpbr render --size 1280x720 -o out/demo_scene.png
 	$(BIN)/python -m jaxpbr.demo --output out/spheres.png
 
-test: lint types suite docs ## Everything CI runs, in this order.
+test: lint types suite docs ## Lint, types, CPU tests, doctests, notebooks, docs: CI's main stage (.ci/run).
 
 lint: $(STAMP) ## ruff check and ruff format --check.
 	$(BIN)/ruff check $(LINT_PATHS)
@@ -88,6 +88,12 @@ suite: $(STAMP) ## unit, doctest and notebooks in one pytest session (what `make
 test-fast: $(STAMP) ## The CPU test suite without slow tests, for the edit loop.
 	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not slow and not notebooks" $(PYTEST_ARGS)
 
+# The large test data lives outside the repository: $JAXPBR_SHARED_DATA, else
+# ../shared/data (tests/_shared_data.py). Without it, the tests that need it skip,
+# naming what is missing, and the notebooks fall back to the package's data.
+test-shared-data: $(STAMP) ## The shared_data-marked tests (the data in $JAXPBR_SHARED_DATA or ../shared/data).
+	$(CPU) $(PYTEST) -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m shared_data $(PYTEST_ARGS)
+
 # The lower end of the supported JAX range (pyproject.toml), in a venv of its own.
 JAX_MIN ?= 0.8.0
 VENV_MIN ?= .venv-jax-min
@@ -99,18 +105,19 @@ $(STAMP_MIN): pyproject.toml
 		-e '.[test]' 'jax==$(JAX_MIN)' 'jaxlib==$(JAX_MIN)'
 	touch $@
 
-# On the oldest JAX, CI runs every public function once (the doctests: each has an
-# example with a real number) and the convention checks, which import every module;
-# the full suite there (`make test-jax-min-full`, about 9 minutes) does not fit CI's
-# 20-minute budget beside `make test`.
+# On the oldest JAX, CI (.ci/run) runs the CPU tests and doctests, notebooks left
+# out (`test-jax-min-full`). `test-jax-min` is the quick check by hand: every public
+# function once (the doctests: each has an example with a real number) and the
+# convention checks, which import every module.
 test-jax-min: $(STAMP_MIN) ## Doctests and convention checks on the oldest supported JAX.
 	$(VENV_MIN)/bin/python -c 'import jax; assert jax.__version__ == "$(JAX_MIN)", jax.__version__'
 	$(CPU) JAX_NUMPY_RANK_PROMOTION=raise $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) \
 		--doctest-modules jaxpbr tests/test_conventions.py $(PYTEST_ARGS)
 
-test-jax-min-full: $(STAMP_MIN) ## The CPU test suite (no notebooks) on the oldest supported JAX.
+test-jax-min-full: $(STAMP_MIN) ## The CPU tests and doctests (no notebooks) on the oldest supported JAX.
 	$(VENV_MIN)/bin/python -c 'import jax; assert jax.__version__ == "$(JAX_MIN)", jax.__version__'
-	$(CPU) $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not notebooks" $(PYTEST_ARGS)
+	$(CPU) $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) -m "not notebooks" \
+		--doctest-modules jaxpbr tests $(PYTEST_ARGS)
 
 test-gpu: $(STAMP) ## The gpu-marked tests on the default backend.
 	$(PYTEST) -m gpu $(PYTEST_ARGS)

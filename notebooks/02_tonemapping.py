@@ -21,8 +21,8 @@
 # RRT+ODT fit, Hable's filmic curve to AgX) and fitting roughness remaps (Blinn-Phong
 # exponent to Beckmann, Beckmann to GGX, separable to height-correlated Smith).
 #
-# Under the test suite (`JAXPBR_SMALL=1`) the images are downsampled and the sample
-# counts small.
+# Under the test suite (`JAXPBR_SMALL=1`) the HDR image is the package's small one
+# and the sample counts are small.
 
 # %%
 import os
@@ -38,7 +38,6 @@ from jaxpbr import color, demo, exposure, fit, io, tonemap
 
 SMALL = os.environ.get("JAXPBR_SMALL") == "1"
 NUM_LEVELS = 401 if SMALL else 2001  # grey levels of the curve plots and fits
-IMAGE_STRIDE = 4 if SMALL else 1  # downsampling of the HDR image
 NUM_ALPHAS = 12 if SMALL else 40  # roughness values of the remap fits
 
 plt.rcParams.update(
@@ -81,27 +80,27 @@ for name in ("agx", "agx_punchy", "agx_golden"):
 # %% [markdown]
 # ## A real HDR image through each curve
 #
-# An environment map from `../shared/data` (Poly Haven, CC0; see its PROVENANCE.md),
+# An environment map from the shared data folder, `$JAXPBR_SHARED_DATA` or else
+# `../shared/data` beside the repository (Poly Haven, CC0; see its PROVENANCE.md),
 # read with `jaxpbr.io.read_image` as linear float32, exposed automatically from
 # its log-average luminance (Reinhard et al. 2002, key 0.18) and shown through each
-# curve with `tonemap.display`. Without the shared data the demo's sphere grid
-# (rendered in linear HDR) stands in.
+# curve with `tonemap.display`. Under the test suite, or without the shared data
+# (as in a fresh clone), the package's 256 x 128 reduction of the same map
+# (`jaxpbr/data`) stands in.
 
 # %%
-hdr_path = (
-    Path.cwd().resolve().parents[1]
-    / "shared/data/hdri_polyhaven_1k_threejs/venice_sunset_1k.hdr"
+shared = Path(
+    os.environ.get("JAXPBR_SHARED_DATA")
+    or Path.cwd().resolve().parents[1] / "shared" / "data"
 )
-if hdr_path.exists():
-    hdr = io.read_image(hdr_path, channels=3)[::IMAGE_STRIDE, ::IMAGE_STRIDE]
-    source = hdr_path.name
-else:
-    hdr = np.asarray(demo.render_sphere_charts(cell=16, num_samples=32))
-    source = "the demo sphere grid"
-hdr = jnp.asarray(hdr)
+hdr_path = shared / "hdri_polyhaven_1k_threejs" / "venice_sunset_1k.hdr"
+if SMALL or not hdr_path.exists():
+    hdr_path = Path(str(demo.ENVIRONMENT))
+hdr = jnp.asarray(io.read_image(hdr_path, channels=3))
 k = exposure.auto_exposure(hdr)
 print(
-    f"{source}: {hdr.shape}, max {float(hdr.max()):.1f}, auto exposure {float(k):.3f}"
+    f"{hdr_path.name}: {hdr.shape}, max {float(hdr.max()):.1f}, "
+    f"auto exposure {float(k):.3f}"
 )
 
 fig, axes = plt.subplots(4, 3, figsize=(13, 9))

@@ -24,8 +24,11 @@
 # environment sampling).
 #
 # Frame (`jaxpbr.envmap`): +y is up, `u = 0` of the equirectangular map looks
-# along -x; the cube faces are OpenGL's. Under the test suite (`JAXPBR_SMALL=1`)
-# the sizes are small and the environment is the one bundled with the package.
+# along -x; the cube faces are OpenGL's. The environment is Venice Sunset 1k from
+# the shared data folder (`$JAXPBR_SHARED_DATA`, else `../shared/data` beside the
+# repository). Under the test suite (`JAXPBR_SMALL=1`), or without that folder,
+# it is the package's 256 x 128 reduction of it; under the test suite the sizes
+# are small too.
 
 # %%
 import os
@@ -46,7 +49,11 @@ PREFILTER_SAMPLES = 32 if SMALL else 64  # filtered GGX samples per texel
 CELL = 12 if SMALL else 48  # pixels per sphere
 REFERENCE_SAMPLES = 256 if SMALL else 4096  # MC iterations per pixel
 
-SHARED = Path.cwd().resolve().parent.parent / "shared" / "data"
+# The shared data folder (the tests read the same variable: tests/_shared_data.py).
+SHARED = Path(
+    os.environ.get("JAXPBR_SHARED_DATA")
+    or Path.cwd().resolve().parents[1] / "shared" / "data"
+)
 FULL_MAP = SHARED / "hdri_polyhaven_1k_threejs" / "venice_sunset_1k.hdr"
 path = Path(str(demo.ENVIRONMENT)) if SMALL or not FULL_MAP.exists() else FULL_MAP
 env = envmap.load_environment(path)

@@ -25,10 +25,14 @@
 # colour, metallic, perceptual roughness, occlusion, emissive and the
 # normal-mapped shading normal.
 #
-# The models are the Khronos sample assets in `shared/data/gltf_sample_assets`
+# The models are the Khronos sample assets in `gltf_sample_assets` of the shared
+# data folder, `$JAXPBR_SHARED_DATA` or else `../shared/data` beside the repository
 # (credits and licences in its `PROVENANCE.md`). Each is seen from the front
-# (looking down -Z) by an orthographic camera framing its bounding box. Under the
-# test suite (`JAXPBR_SMALL=1`) images and textures are small.
+# (looking down -Z) by an orthographic camera framing its bounding box. Without
+# them (as in a fresh clone) the notebook shows the package's demo scene
+# (`jaxpbr/data/demo_scene.glb`: textured, normal-mapped ground, a clearcoat
+# sphere) through its own camera. Under the test suite (`JAXPBR_SMALL=1`) images
+# and textures are small.
 
 # %%
 import os
@@ -40,14 +44,20 @@ import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
 
-from jaxpbr import color, raster
+from jaxpbr import cli, color, raster
 from jaxpbr.gltf import load_gltf
+from jaxpbr.raster import deferred
 from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
 
 SMALL = os.environ.get("JAXPBR_SMALL") == "1"
 RES = (64, 64) if SMALL else (384, 384)  # (height, width) of the G-buffers
 MAX_TEXTURE = 128 if SMALL else None  # textures box-downsampled to this size
-ASSETS = Path.cwd().parents[1] / "shared" / "data" / "gltf_sample_assets"
+# The shared data folder (the tests read the same variable: tests/_shared_data.py).
+SHARED = Path(
+    os.environ.get("JAXPBR_SHARED_DATA")
+    or Path.cwd().resolve().parents[1] / "shared" / "data"
+)
+ASSETS = SHARED / "gltf_sample_assets"
 NAMES = [
     "OrientationTest",
     "TextureCoordinateTest",
@@ -60,14 +70,23 @@ NAMES = [
 ]
 if SMALL:  # the test suite checks every asset; the notebook run shows three
     NAMES = ["OrientationTest", "NormalTangentMirrorTest", "DamagedHelmet"]
-print(f"jax {jax.__version__}; SMALL = {SMALL}; assets in {ASSETS}")
+PATHS = {name: ASSETS / name / f"{name}.glb" for name in NAMES}
+PATHS = {name: path for name, path in PATHS.items() if path.is_file()}
+if len(PATHS) < len(NAMES):
+    print(f"not found in {ASSETS}, skipped: {[n for n in NAMES if n not in PATHS]}")
+if not PATHS:
+    print("no sample assets: the package's demo scene instead")
+    PATHS = {"demo scene": Path(str(cli.DEMO_SCENE))}
+print(f"jax {jax.__version__}; SMALL = {SMALL}; assets {list(PATHS)}")
 START = time.perf_counter()
 
 # %% [markdown]
 # ## 1. Loading, and the camera
 #
 # The camera is the usual pair of OpenGL matrices: `look_at` from in front of the
-# bounding box, `orthographic` sized to it. The G-buffer pass is jitted; its
+# bounding box, `orthographic` sized to it (the demo scene, a ground plane that
+# this view would see edge-on, is seen by its own perspective camera,
+# `deferred.scene_camera`). The G-buffer pass is jitted; its
 # static settings (which textures each material slot samples, with which
 # sampler) are static pytree metadata of the scene.
 
@@ -88,15 +107,18 @@ def front_view(scene, margin=1.05):
     return proj @ view
 
 
+def camera(name, scene):
+    if name != "demo scene":
+        return front_view(scene)
+    view, proj = deferred.scene_camera(scene, aspect=RES[1] / RES[0])
+    return proj @ view
+
+
 buffers = {}
-for name in NAMES:
-    path = ASSETS / name / f"{name}.glb"
-    if not path.is_file():
-        print(f"{name}: not found, skipped")
-        continue
+for name, path in PATHS.items():
     t0 = time.perf_counter()
     scene = load_gltf(path, max_texture_size=MAX_TEXTURE)
-    clip = raster.transform_points(front_view(scene), scene.positions)
+    clip = raster.transform_points(camera(name, scene), scene.positions)
     g = jax.block_until_ready(
         build(rasterize_scene(clip, scene, resolution=RES), scene, clip)
     )
@@ -119,7 +141,8 @@ for name in NAMES:
 # shows green marks only (the single-sided polygon in front is culled, clamp and
 # mirror are respected); in both NormalTangent tests the normal-mapped cells (right
 # of each pair) look like the real geometry (left); MetalRoughSpheres varies metallic
-# along one axis and roughness along the other.
+# along one axis and roughness along the other; the demo scene's ground shows its
+# tiles' normal map in the shading normal and the grout in roughness and occlusion.
 
 # %%
 CHANNELS = [
@@ -175,18 +198,24 @@ plt.show()
 #
 # `material_id` indexes the scene's `SceneMaterials`, so any factor (including the
 # extension parameters the G-buffer does not carry, such as KHR_materials_clearcoat)
-# can be looked up per pixel. Here ClearCoatTest's clearcoat factor.
+# can be looked up per pixel. Here the clearcoat factor of the first asset shown
+# that has a coat (ClearCoatTest, or the demo scene's blue sphere).
 
 # %%
-if "ClearCoatTest" in buffers:
-    scene, g = buffers["ClearCoatTest"]
+coated = [
+    name
+    for name, (scene, _) in buffers.items()
+    if np.asarray(scene.materials.clearcoat_factor).max() > 0
+]
+if coated:
+    scene, g = buffers[coated[0]]
     mid = np.asarray(g.material_id)
     coat = np.where(
         mid >= 0, np.asarray(scene.materials.clearcoat_factor)[np.maximum(mid, 0)], 0.0
     )
     fig, axes = plt.subplots(1, 2, figsize=(6, 3))
     axes[0].imshow(panels(g)[0])
-    axes[0].set_title("base colour")
+    axes[0].set_title(f"{coated[0]}: base colour")
     axes[1].imshow(coat, cmap="gray", vmin=0, vmax=1)
     axes[1].set_title("clearcoat factor")
     for ax in axes:

@@ -26,11 +26,13 @@
 # The render is jitted once per scene, as `python -m jaxpbr render` does: the
 # scene, lights, shadow maps and environment are arguments, so one compiled
 # program serves every environment (and textures are not baked into it as
-# constants). The models are the Khronos sample assets in
-# `shared/data/gltf_sample_assets` and the package's demo scene (credits in the
-# `PROVENANCE.md` files); the HDR maps are the bundled Venice Sunset and those in
-# `shared/data/hdri_*`. Under the test suite (`JAXPBR_SMALL=1`) images, textures,
-# prefiltered environments and the lists of assets and maps are small.
+# constants). The models are the package's demo scene and the Khronos sample
+# assets in `gltf_sample_assets` of the shared data folder (`$JAXPBR_SHARED_DATA`,
+# else `../shared/data` beside the repository; credits in the `PROVENANCE.md`
+# files); the HDR maps are the bundled Venice Sunset and the shared `hdri_*/*.hdr`.
+# Without that folder (as in a fresh clone) only the package's scene and map are
+# shown. Under the test suite (`JAXPBR_SMALL=1`) images, textures, prefiltered
+# environments and the lists of assets and maps are small.
 
 # %%
 import math
@@ -55,7 +57,11 @@ TURNTABLE_VIEWS = 4 if SMALL else 8
 # Prefiltered cube face, GGX samples per texel and DFG table size.
 PREFILTER = {"prefilter_size": 16, "num_samples": 16, "dfg_size": 32} if SMALL else {}
 EXPOSURE = 1.0
-SHARED = Path.cwd().resolve().parent.parent / "shared" / "data"
+# The shared data folder (the tests read the same variable: tests/_shared_data.py).
+SHARED = Path(
+    os.environ.get("JAXPBR_SHARED_DATA")
+    or Path.cwd().resolve().parents[1] / "shared" / "data"
+)
 ASSETS = SHARED / "gltf_sample_assets"
 NAMES = ["demo scene", "DamagedHelmet", "MetalRoughSpheresNoTextures", "ClearCoatTest"]
 MAPS = sorted(SHARED.glob("hdri_*/*.hdr"))

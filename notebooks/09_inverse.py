@@ -61,7 +61,8 @@ SIL_RES = (32, 32) if SMALL else (128, 128)  # silhouettes
 MAX_TEXTURE = 128 if SMALL else 1024
 # Prefiltered cube face, GGX samples per texel and DFG table size.
 PREFILTER = {"prefilter_size": 16, "num_samples": 16, "dfg_size": 32} if SMALL else {}
-MATERIAL_ITERATIONS = 60 if SMALL else 500
+# A multiple of the fit's report_every (25): the last chunk runs to its end.
+MATERIAL_ITERATIONS = 50 if SMALL else 500
 plt.rcParams.update({"figure.dpi": 100})
 print(f"jax {jax.__version__}; SMALL = {SMALL}")
 START = time.perf_counter()

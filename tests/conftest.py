@@ -23,7 +23,11 @@ Markers: ``slow`` tests run in ``make test`` (the whole suite must stay under te
 minutes on the 2-core CI machine) and are deselected by ``make test-fast``; ``gpu``
 tests are skipped, with a reason, when JAX has no GPU backend (``make test`` forces
 the CPU backend, ``make test-gpu`` does not); ``notebooks`` tests form the
-notebooks stage of ``make test``.
+notebooks stage of ``make test``; ``shared_data`` tests read the large data outside
+the repository (``tests/_shared_data.py``: ``$JAXPBR_SHARED_DATA``, else
+``../shared/data``) and skip, naming what is missing, or fall back to the package's
+own data when it is absent. A ``JAXPBR_SHARED_DATA`` that is not a folder stops the
+run.
 
 Tolerances per dtype live in ``tests/_tolerances.py``.
 """
@@ -37,6 +41,7 @@ import hypothesis
 import jax
 import jax.numpy as jnp
 import pytest
+from _shared_data import ENV_VAR, SHARED_DATA
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
@@ -58,12 +63,25 @@ def _has_gpu() -> bool:
         return False
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    del config
+    # Set, the variable says the data is there: a wrong path must not silently turn
+    # the shared-data tests into skips.
+    if os.environ.get(ENV_VAR) and not SHARED_DATA.is_dir():
+        raise pytest.UsageError(
+            f"{ENV_VAR}={os.environ[ENV_VAR]!r} is not a folder (unset it to skip "
+            "the tests that need the shared data)"
+        )
+
+
 def pytest_report_header(config: pytest.Config) -> list[str]:
     del config
     return [
         f"jax {jax.__version__}, backend {jax.default_backend()}, "
         f"devices {[d.platform for d in jax.devices()]}, "
-        f"x64 {jax.config.read('jax_enable_x64')}"
+        f"x64 {jax.config.read('jax_enable_x64')}",
+        f"shared data {SHARED_DATA}"
+        + ("" if SHARED_DATA.is_dir() else " (absent: the shared_data tests skip)"),
     ]
 
 

@@ -2,6 +2,8 @@
 
 Each sample asset is loaded and rendered once per module (a front orthographic view
 of its bounding box at RES), and each test asserts something about its G-buffer.
+The assets are in the shared data (tests/_shared_data.py): without them those tests
+skip, as each checks its own asset's content.
 """
 
 from __future__ import annotations
@@ -18,13 +20,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shared_data import gltf_asset, missing_asset_reason
 
 from jaxpbr import raster
 from jaxpbr import texture as tex
 from jaxpbr.gltf import SUPPORTED_EXTENSIONS, TEXTURE_SLOTS, load_gltf
 from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
 
-ASSETS = Path(__file__).parents[1].parent / "shared" / "data" / "gltf_sample_assets"
 RES = (96, 96)  # every render shares this size (one G-buffer compilation per asset)
 # Textures are box-downsampled to at most this size at load: the tests look at
 # 96 x 96 pixels, and smaller chains load and compile faster.
@@ -60,9 +62,9 @@ _CACHE: dict[str, tuple[Any, raster.GBuffer]] = {}
 
 def asset(name: str) -> tuple[Any, raster.GBuffer]:
     """The loaded scene and its front G-buffer, once per module."""
-    path = ASSETS / name / f"{name}.glb"
+    path = gltf_asset(name)
     if not path.is_file():
-        pytest.skip(f"sample asset {path} is absent (see shared/data PROVENANCE.md)")
+        pytest.skip(missing_asset_reason(path))
     if name not in _CACHE:
         scene = load_gltf(path, max_texture_size=MAX_TEXTURE)
         _CACHE[name] = (scene, render(scene)[1])
@@ -77,6 +79,7 @@ def _material(scene: Any, name: str) -> int:
 # Sample assets
 
 
+@pytest.mark.shared_data
 def test_orientation_test_node_transforms() -> None:
     scene, g = asset("OrientationTest")
     base = np.asarray(scene.materials.base_color_factor)
@@ -108,6 +111,7 @@ def test_orientation_test_node_transforms() -> None:
     assert np.asarray(g.front_facing)[np.asarray(g.mask)].all()
 
 
+@pytest.mark.shared_data
 def test_texture_coordinate_test_uv_orientation() -> None:
     scene, g = asset("TextureCoordinateTest")
     mid, uv = np.asarray(g.material_id), np.asarray(g.uv)
@@ -143,6 +147,7 @@ def _green(rgb: np.ndarray) -> np.ndarray:
     return (rgb[..., 1] > 0.3) & (rgb[..., 0] < 0.1) & (rgb[..., 2] < 0.1)
 
 
+@pytest.mark.shared_data
 def test_texture_settings_test_wrap_modes_and_double_sided() -> None:
     scene, g = asset("TextureSettingsTest")
     wraps = {lk.wrap for lk in scene.info.slot_lookups("base_color")}
@@ -185,6 +190,7 @@ def _normal_map_mismatch(g: raster.GBuffer, shift: int | None = None) -> tuple:
     return best
 
 
+@pytest.mark.shared_data
 @pytest.mark.parametrize("name", ["NormalTangentTest", "NormalTangentMirrorTest"])
 def test_normal_tangent_tests_match_real_geometry(name: str) -> None:
     scene, g = asset(name)
@@ -204,6 +210,7 @@ def test_normal_tangent_tests_match_real_geometry(name: str) -> None:
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, rtol=1e-4)
 
 
+@pytest.mark.shared_data
 def test_generated_tangents_agree_with_supplied_ones() -> None:
     # NormalTangentMirrorTest supplies (MikkTSpace) tangents, mirrored UVs
     # included: ours, generated from the same mesh, agree in handedness
@@ -220,6 +227,7 @@ def test_generated_tangents_agree_with_supplied_ones() -> None:
     assert np.mean(cos > 0.99) > 0.95 and np.median(cos) > 0.999
 
 
+@pytest.mark.shared_data
 def test_clearcoat_test_materials() -> None:
     scene, g = asset("ClearCoatTest")
     m = scene.materials
@@ -243,6 +251,7 @@ def test_clearcoat_test_materials() -> None:
     )
 
 
+@pytest.mark.shared_data
 def test_damaged_helmet_textures() -> None:
     scene, g = asset("DamagedHelmet")
     mask = np.asarray(g.mask)
@@ -271,6 +280,7 @@ def test_damaged_helmet_textures() -> None:
     )
 
 
+@pytest.mark.shared_data
 def test_metal_rough_spheres_grid() -> None:
     _scene, g = asset("MetalRoughSpheresNoTextures")
     mid = np.asarray(g.material_id)

@@ -13,12 +13,9 @@ import imageio.v3 as iio
 import numpy as np
 import OpenEXR
 import pytest
+from _shared_data import HDR_MAPS, NO_HDR_MAPS
 
 from jaxpbr import io as jio
-
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
-HDR_MAPS = sorted(SHARED_DATA.glob("hdri_*/*.hdr"))
 
 # The largest relative error of RGBE with mantissas rounded to nearest (write_hdr),
 # per channel, relative to the texel's largest channel m, for readers that decode
@@ -233,9 +230,10 @@ def test_extension_is_case_insensitive(tmp_path: Path) -> None:
 
 
 # --------------------------------------------------------------------------------------
-# The real maps in ../shared/data
+# The real maps of the shared data (tests/_shared_data.py); without them these skip:
+# the package ships no Radiance file (its environment is an EXR).
 
-# Maximum values from ../shared/data/hdri_polyhaven_1k_threejs/PROVENANCE.md, which
+# Maximum values from the shared data's hdri_polyhaven_1k_threejs/PROVENANCE.md, which
 # were measured when the files were collected.
 PROVENANCE_MAX = {
     "royal_esplanade_1k.hdr": 342.0,
@@ -250,10 +248,11 @@ PROVENANCE_MAX = {
 @pytest.fixture(scope="module")
 def hdr_maps() -> dict[Path, np.ndarray]:
     if not HDR_MAPS:
-        pytest.skip(f"no Radiance maps under {SHARED_DATA} (hdri_*/*.hdr)")
+        pytest.skip(NO_HDR_MAPS)
     return {path: jio.read_image(path, channels=3) for path in HDR_MAPS}
 
 
+@pytest.mark.shared_data
 def test_real_hdr_maps(hdr_maps: dict[Path, np.ndarray]) -> None:
     # Measured with this reader: nine maps, all 2:1 equirectangular (1024 x 512
     # except aircraft_workshop_01 512 x 256 and spruit_sunrise 1000 x 500), maxima
@@ -273,6 +272,7 @@ def test_real_hdr_maps(hdr_maps: dict[Path, np.ndarray]) -> None:
             assert image.max() == PROVENANCE_MAX[path.name], path
 
 
+@pytest.mark.shared_data
 def test_real_hdr_map_channel_means(hdr_maps: dict[Path, np.ndarray]) -> None:
     # Mean R, G, B to two decimals from PROVENANCE.md: a sunset is red-heavy, so a
     # swapped R and B shows.
@@ -283,6 +283,7 @@ def test_real_hdr_map_channel_means(hdr_maps: dict[Path, np.ndarray]) -> None:
             np.testing.assert_allclose(means, want[path.name], atol=0.01)
 
 
+@pytest.mark.shared_data
 def test_real_hdr_map_round_trip(
     tmp_path: Path, hdr_maps: dict[Path, np.ndarray]
 ) -> None:
@@ -292,9 +293,10 @@ def test_real_hdr_map_round_trip(
     assert np.all(np.abs(back - image) <= bound)
 
 
+@pytest.mark.shared_data
 def test_real_hdr_map_truncated(tmp_path: Path) -> None:
     if not HDR_MAPS:
-        pytest.skip(f"no Radiance maps under {SHARED_DATA} (hdri_*/*.hdr)")
+        pytest.skip(NO_HDR_MAPS)
     # Run-length encoded scanlines (written by Photoshop): OpenCV returns None on
     # every cut tried, down to one byte missing; the header check would also catch
     # a decoder that padded.

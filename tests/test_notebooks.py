@@ -10,7 +10,10 @@ Execution runs the ``.py`` through jupytext and nbclient with the ``python3``
 kernel, which jupyter_client starts with this interpreter (``sys.executable``; the
 first injected cell checks that), from ``notebooks/`` as working directory and
 with ``JAXPBR_SMALL=1`` so that notebooks pick small sizes. These tests carry the
-``notebooks`` marker: ``make test`` runs them as its notebooks stage.
+``notebooks`` marker: ``make test`` runs them as its notebooks stage. The kernel's
+``JAXPBR_SHARED_DATA`` is the suite's shared data folder (``tests/_shared_data.py``);
+a notebook that reads it at small sizes falls back to the package's data without
+it, and its execution also carries the ``shared_data`` marker.
 """
 
 from __future__ import annotations
@@ -19,10 +22,12 @@ import re
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import jupytext
 import nbformat
 import pytest
+from _shared_data import ENV_VAR, SHARED_DATA
 from nbclient import NotebookClient
 
 pytestmark = pytest.mark.notebooks
@@ -43,9 +48,26 @@ KERNEL_ENV = {
 
 _NAME = re.compile(r"^\d{2}_[a-z0-9_]+$")
 
+# The notebooks that read the shared data at small sizes (07 shows the glTF sample
+# assets, else the demo scene); the others use only the package's data then.
+SHARED_DATA_NOTEBOOKS = frozenset({"07_assets"})
+
 
 def _sources() -> list[Path]:
     return sorted(NOTEBOOKS.glob("*.py"))
+
+
+def _executions() -> list[Any]:
+    return [
+        pytest.param(
+            source,
+            id=source.stem,
+            marks=[pytest.mark.shared_data]
+            if source.stem in SHARED_DATA_NOTEBOOKS
+            else [],
+        )
+        for source in _sources()
+    ]
 
 
 def _cells(notebook: nbformat.NotebookNode) -> list[tuple[str, str]]:
@@ -94,10 +116,11 @@ def test_ipynb_matches_py_and_has_no_outputs(source: Path) -> None:
     )
 
 
-@pytest.mark.parametrize("source", _sources(), ids=lambda p: p.stem)
+@pytest.mark.parametrize("source", _executions())
 def test_notebook_executes(source: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     for name, value in KERNEL_ENV.items():
         monkeypatch.setenv(name, value)
+    monkeypatch.setenv(ENV_VAR, str(SHARED_DATA))
     notebook = jupytext.read(source)
     check = (
         "import sys\n"
