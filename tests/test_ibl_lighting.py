@@ -24,7 +24,6 @@ shape). Sizes are small: the prefilter compiles one program per configuration.
 from __future__ import annotations
 
 import functools
-import glob
 import math
 from pathlib import Path
 
@@ -34,12 +33,10 @@ import jaxtyping
 import numpy as np
 import pytest
 import scipy.integrate
+from _shared_data import HDR_MAPS, hdr_map_params
 from _tolerances import atol, rtol
 
-from jaxpbr import brdf, envmap, ibl
-
-REPO = Path(__file__).resolve().parents[1]
-REAL_MAPS = sorted(glob.glob(str(REPO.parent / "shared" / "data" / "hdri_*" / "*.hdr")))
+from jaxpbr import brdf, demo, envmap, ibl
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
@@ -358,7 +355,7 @@ def test_constant_environment_gives_pi(float_dtype: type) -> None:
     np.testing.assert_allclose(cube.levels[0], np.pi, rtol=3e-3)
 
 
-def _real_map(path: str, height: int = 32) -> jax.Array:
+def _real_map(path: Path, height: int = 32) -> jax.Array:
     image = np.asarray(envmap.load_environment(path), np.float64)
     h = image.shape[0]
     divisors = [k for k in range(1, h + 1) if h % k == 0]
@@ -382,9 +379,10 @@ def _sphere_errors(got: np.ndarray, want: np.ndarray, w: np.ndarray) -> dict:
     }
 
 
-@pytest.mark.skipif(not REAL_MAPS, reason="../shared/data/hdri_* is not present")
-@pytest.mark.parametrize("path", REAL_MAPS, ids=[Path(p).name for p in REAL_MAPS])
-def test_sh_irradiance_of_real_maps(path: str) -> None:
+# Without the shared data, the map the package ships (Venice Sunset 1k reduced to
+# 256 x 128): reduced to 64 x 32 here, it is nearly the 1k map's reduction.
+@pytest.mark.parametrize("path", hdr_map_params(fallback=Path(str(demo.ENVIRONMENT))))
+def test_sh_irradiance_of_real_maps(path: Path) -> None:
     # 64 x 32 maps: irradiance is a low-pass quantity (the clamped cosine's SH
     # coefficients fall as l^(-5/2)), and the solid-angle-weighted block mean keeps
     # every texel's power, so the reduction changes E by ~0.1-2 % on average
@@ -419,9 +417,13 @@ def test_sh_irradiance_of_real_maps(path: str) -> None:
     assert by_cube["pointwise mean"] < CUBE_MEAN_RELATIVE_ERROR, by_cube
 
 
-@pytest.mark.skipif(not REAL_MAPS, reason="../shared/data/hdri_* is not present")
-def test_irradiance_of_downsampled_map() -> None:
-    path = next(p for p in REAL_MAPS if "venice_sunset" in p or p == REAL_MAPS[-1])
+# Venice Sunset 1k (else the last map) of the shared data; no fallback: the
+# package's 256 x 128 reduction of it would hardly test the reduction to 64 x 32.
+_FULL_MAP = [p for p in HDR_MAPS if "venice_sunset" in p.name][:1] or HDR_MAPS[-1:]
+
+
+@pytest.mark.parametrize("path", hdr_map_params(_FULL_MAP))
+def test_irradiance_of_downsampled_map(path: Path) -> None:
     full = envmap.load_environment(path)
     small = _real_map(path)
     normals = envmap.equirect_texel_directions(8).reshape(-1, 3)

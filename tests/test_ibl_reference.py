@@ -57,8 +57,10 @@ def test_one_texel_environment_matches_the_point_light_answer(x64):
     assert bool(jnp.all(jnp.abs(ref.radiance - want) < bound))
 
 
-def test_standard_error_falls_as_one_over_sqrt_n():
-    env = jnp.zeros((32, 64, 3)).at[10, 20].set(50.0) + 0.1
+def test_standard_error_falls_as_one_over_sqrt_n(x64):
+    # A map of the shape and dtype of the one-texel test's: its 4096-sample
+    # program serves here too. One bright texel over a dim sky.
+    env = jnp.zeros((128, 256, 3)).at[40, 80].set(800.0) + 0.1
     m = brdf.MetallicRoughnessMaterial(
         base_color=[0.5, 0.5, 0.5], metallic=0.5, perceptual_roughness=0.4
     )
@@ -78,14 +80,18 @@ def test_standard_error_falls_as_one_over_sqrt_n():
 
 def test_shapes_dtype_and_errors():
     sky = jnp.ones((8, 16, 3))
-    ref = ibl.render_reference(
-        jax.random.key(0),
-        MATERIALS[:, None],
-        UP,
-        views(MU)[:, None, :] * jnp.ones((1, 2, 1)),
-        sky,
-        num_samples=8,
-    )
+
+    def reference(key):
+        return ibl.render_reference(
+            key,
+            MATERIALS[:, None],
+            UP,
+            views(MU)[:, None, :] * jnp.ones((1, 2, 1)),
+            sky,
+            num_samples=8,
+        )
+
+    ref = reference(jax.random.key(0))
     assert ref.radiance.shape == (3, 2, 3) == ref.standard_error.shape
     assert ref.radiance.dtype == jnp.float32
     with pytest.raises(ValueError, match="num_samples must be positive"):
@@ -96,13 +102,9 @@ def test_shapes_dtype_and_errors():
         ibl.render_reference(
             jax.random.key(0), MATERIALS, UP, views(MU), jnp.ones((8, 8, 3))
         )
+    # The same key gives the same estimate (the program above, run again).
     np.testing.assert_array_equal(
-        ibl.render_reference(
-            jax.random.key(5), MATERIALS, UP, views(MU), sky, num_samples=8
-        ).radiance,
-        ibl.render_reference(
-            jax.random.key(5), MATERIALS, UP, views(MU), sky, num_samples=8
-        ).radiance,
+        reference(jax.random.key(5)).radiance, reference(jax.random.key(5)).radiance
     )
 
 

@@ -4,10 +4,16 @@ References (STYLE.md section 7.1): the float64 product Gauss-Legendre rule
 ``ibl.albedo_quadrature`` (itself checked against hand-derived values and a finer
 rule below) and float64 Monte Carlo with many more samples than the tables use.
 The measured errors are printed (``pytest -s``) and quoted in docs/results.md.
+
+The integrators are called through module-level jitted functions (the lobe's
+roughness traced): a reference is then one compiled program per shape instead of
+its few hundred operations run (and compiled) one by one, which took most of this
+module's time.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from pathlib import Path
@@ -84,15 +90,69 @@ def _white_ggx(alpha: float, visibility: str = "smith_ggx_correlated"):
     return lobe
 
 
+def _lambert(v: jax.Array, l: jax.Array) -> jax.Array:
+    """The white Lambertian lobe, 1 / pi."""
+    del v
+    return jnp.full(l.shape[:-1], 1.0 / math.pi)
+
+
+@functools.partial(jax.jit, static_argnames=("visibility", "order"))
+def _ggx_quadrature(
+    mu: jax.Array,
+    alpha: jax.Array,
+    *,
+    visibility: str = "smith_ggx_correlated",
+    order: int = 8,
+) -> jax.Array:
+    """ibl.albedo_quadrature of the white GGX lobe ``_white_ggx(alpha)``."""
+    lobe = _white_ggx(alpha, visibility)
+    return ibl.albedo_quadrature(lobe, mu, alpha=alpha, order=order)
+
+
+@functools.partial(jax.jit, static_argnames=("visibility",))
+def _ggx_monte_carlo(
+    mu: jax.Array,
+    points: jax.Array,
+    alpha: jax.Array,
+    *,
+    visibility: str = "smith_ggx_correlated",
+) -> jax.Array:
+    """ibl.albedo_monte_carlo of ``_white_ggx(alpha)`` with the VNDF sampler."""
+    lobe = _white_ggx(alpha, visibility)
+    return ibl.albedo_monte_carlo(lobe, mu, points, alpha=alpha, sampler="vndf")
+
+
+# albedo_monte_carlo and albedo_quadrature of a fixed lobe (a module-level function).
+_monte_carlo = jax.jit(
+    ibl.albedo_monte_carlo, static_argnums=0, static_argnames=("sampler",)
+)
+_quadrature = jax.jit(ibl.albedo_quadrature, static_argnums=0)
+
+
+@jax.jit
+def _charlie_quadrature(mu: jax.Array, a: jax.Array) -> jax.Array:
+    """ibl.albedo_quadrature of brdf's Charlie sheen lobe (D V) at roughness ``a``."""
+
+    def lobe(v: jax.Array, l: jax.Array) -> jax.Array:
+        h = v + l
+        h = h / jnp.sqrt(jnp.sum(h * h, axis=-1, keepdims=True))
+        return brdf.ndf_charlie(h[..., 2], a) * brdf.visibility_charlie(
+            v[..., 2], l[..., 2], a
+        )
+
+    return ibl.albedo_quadrature(lobe, mu)
+
+
 def _alpha(pr: float) -> float:
     return float(brdf.perceptual_roughness_to_alpha(jnp.float64(pr)))
 
 
 def _reference(mu: np.ndarray, pr: float, visibility: str = "correlated") -> np.ndarray:
     """float64 quadrature (scale, bias, E) at cosines ``mu`` (> 0)."""
-    alpha = _alpha(pr)
-    lobe = _white_ggx(alpha, ibl.DFG_VISIBILITY[visibility])
-    return np.asarray(ibl.albedo_quadrature(lobe, jnp.asarray(mu), alpha=alpha))
+    visibility = ibl.DFG_VISIBILITY[visibility]
+    return np.asarray(
+        _ggx_quadrature(jnp.asarray(mu), _alpha(pr), visibility=visibility)
+    )
 
 
 def _reference_mc(
@@ -104,13 +164,10 @@ def _reference_mc(
     = 0 is evaluated at 1e-9: the lobe is zero at exactly 0 (front mask), its
     albedo's limit is not.
     """
-    alpha = _alpha(pr)
-    lobe = _white_ggx(alpha, ibl.DFG_VISIBILITY[visibility])
     points = sampling.sobol_2d(REFERENCE_SAMPLES, dtype=jnp.float64)
     mu = jnp.maximum(jnp.asarray(mu, jnp.float64), 1e-9)
-    return np.asarray(
-        ibl.albedo_monte_carlo(lobe, mu, points, alpha=alpha, sampler="vndf")
-    )
+    visibility = ibl.DFG_VISIBILITY[visibility]
+    return np.asarray(_ggx_monte_carlo(mu, points, _alpha(pr), visibility=visibility))
 
 
 @pytest.fixture(scope="module")
@@ -215,8 +272,7 @@ def test_e_avg_is_the_integral_of_the_interpolant(texels: str, axis: str) -> Non
 
 
 def test_quadrature_hand_derived_values(x64: None) -> None:
-    lambert = lambda v, l: jnp.full(l.shape[:-1], 1.0 / math.pi)  # noqa: E731
-    np.testing.assert_allclose(ibl.albedo_quadrature(lambert, 0.3), 1.0, rtol=1e-13)
+    np.testing.assert_allclose(_quadrature(_lambert, 0.3), 1.0, rtol=1e-13)
     # White GGX at alpha = 1, normal incidence: D = 1 / pi, G2 / (4 n.l) with
     # Lambda(n) = 0 gives E = int_0^1 2 x / (x + 1) dx = 2 - 2 ln 2 ... times 1/2:
     # E = 1 - ln 2 (hand derivation, as in docs/results.md).
@@ -228,37 +284,34 @@ def test_quadrature_converges(x64: None) -> None:
     mu = jnp.array([0.002, 0.05, 0.7])
     for pr in (_PR, 0.6):
         alpha = float(brdf.perceptual_roughness_to_alpha(pr))
-        lobe = _white_ggx(alpha)
-        a = ibl.albedo_quadrature(lobe, mu, alpha=alpha, order=8)
-        b = ibl.albedo_quadrature(lobe, mu, alpha=alpha, order=12)
+        a = _ggx_quadrature(mu, alpha, order=8)
+        b = _ggx_quadrature(mu, alpha, order=12)
         np.testing.assert_allclose(a, b, atol=QUADRATURE_ATOL)
 
 
 def test_monte_carlo_samplers(x64: None) -> None:
     alpha = 0.25
-    lobe = _white_ggx(alpha)
     mu = jnp.array([0.1, 0.5, 0.9])
-    want = np.asarray(ibl.albedo_quadrature(lobe, mu, alpha=alpha))
+    want = np.asarray(_ggx_quadrature(mu, alpha))
     pts = sampling.sobol_2d(1 << 14, dtype=jnp.float64)
-    got = ibl.albedo_monte_carlo(lobe, mu, pts, alpha=alpha, sampler="vndf")
+    got = _ggx_monte_carlo(mu, pts, alpha)
     np.testing.assert_allclose(got, want, atol=2e-4)
     # Random points: unbiased within five standard errors (the weight G2/G1 F
     # of the VNDF estimator lies in [0, 1], so its std is <= 1/2).
     n = 1 << 12
     u = jax.random.uniform(jax.random.key(0), (n, 2), jnp.float64)
-    got = ibl.albedo_monte_carlo(lobe, mu, u, alpha=alpha, sampler="vndf")
+    got = _ggx_monte_carlo(mu, u, alpha)
     np.testing.assert_allclose(got, want, atol=5 * 0.5 / math.sqrt(n))
-    lambert = lambda v, l: jnp.full(l.shape[:-1], 1.0 / math.pi)  # noqa: E731
-    got = ibl.albedo_monte_carlo(lambert, mu, pts, sampler="cosine")
+    got = _monte_carlo(_lambert, mu, pts, sampler="cosine")
     # Exact but for the first Sobol' point, which the concentric map puts on the
     # horizon (zero density: it contributes zero).
     np.testing.assert_allclose(got, 1.0 - 1.0 / pts.shape[0], rtol=1e-12)
-    got = ibl.albedo_monte_carlo(lambert, mu, pts, sampler="uniform")
+    got = _monte_carlo(_lambert, mu, pts, sampler="uniform")
     np.testing.assert_allclose(got, 1.0, atol=1e-4)
     with pytest.raises(ValueError, match="vndf"):
-        ibl.albedo_monte_carlo(lambert, mu, pts, sampler="vndf")
+        ibl.albedo_monte_carlo(_lambert, mu, pts, sampler="vndf")
     with pytest.raises(ValueError, match="valid names: vndf, cosine, uniform"):
-        ibl.albedo_monte_carlo(lambert, mu, pts, sampler="ndf")
+        ibl.albedo_monte_carlo(_lambert, mu, pts, sampler="ndf")
 
 
 # --------------------------------------------------------------------------------
@@ -274,9 +327,7 @@ def test_fast_estimator_matches_general_vndf_sampler() -> None:
     for j in (0, 3, 7):
         pr = t.row_perceptual_roughness[j]
         alpha = brdf.perceptual_roughness_to_alpha(jnp.float32(pr))
-        got = ibl.albedo_monte_carlo(
-            _white_ggx(alpha), mu, pts, alpha=alpha, sampler="vndf"
-        )
+        got = _ggx_monte_carlo(mu, pts, alpha)
         np.testing.assert_allclose(got[1:, 0], t.scale[j, 1:], atol=ESTIMATOR_ATOL)
         np.testing.assert_allclose(got[1:, 1], t.bias[j, 1:], atol=ESTIMATOR_ATOL)
 
@@ -359,15 +410,7 @@ def test_sheen_channel_accuracy(small_table: ibl.DFGTable, x64: None) -> None:
     errs = []
     for j in (0, 5, 10, 15):
         a = max(nodes[j] ** 2, 0.07)
-
-        def lobe(v: jax.Array, l: jax.Array, a: float = a) -> jax.Array:
-            h = v + l
-            h = h / jnp.sqrt(jnp.sum(h * h, axis=-1, keepdims=True))
-            return brdf.ndf_charlie(h[..., 2], a) * brdf.visibility_charlie(
-                v[..., 2], l[..., 2], a
-            )
-
-        want = np.asarray(ibl.albedo_quadrature(lobe, jnp.asarray(mus[[1, 3, 8, 15]])))
+        want = np.asarray(_charlie_quadrature(jnp.asarray(mus[[1, 3, 8, 15]]), a))
         errs.append(np.abs(np.asarray(t.sheen[j, [1, 3, 8, 15]]) - want))
     err = np.concatenate(errs)
     print(f"sheen channel vs float64 quadrature: max {err.max():.2e}")
@@ -431,7 +474,21 @@ def test_white_furnace_with_compensation(table: ibl.DFGTable, mode: str) -> None
     assert worst <= FURNACE_RTOL
 
 
-def test_white_furnace_small_tables_edge_vs_centre(x64: None) -> None:
+@jax.jit
+def _kulla_conty_albedos(
+    t: ibl.DFGTable, mu: jax.Array, pr: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """E_lut and the Kulla-Conty compensated specular albedo of white (red)."""
+    e_lut, _ = ibl.lookup_albedo(t, mu, pr)
+    compensated = ibl.specular_albedo(
+        t, mu, pr, jnp.ones(3), multiple_scattering="kulla_conty2017"
+    )
+    return e_lut, compensated[..., 0]
+
+
+def test_white_furnace_small_tables_edge_vs_centre(
+    table: ibl.DFGTable, x64: None
+) -> None:
     # With E_avg the exact average of the interpolated E (tested above), the
     # Kulla-Conty furnace is E_true(mu) + 1 - E_lut(mu) (the lobe's albedo is
     # 1 - E_lut(mu), module docstring); E_true is the float64 reference.
@@ -441,22 +498,17 @@ def test_white_furnace_small_tables_edge_vs_centre(x64: None) -> None:
     e_true = np.stack([_reference_mc(mus, pr)[:, 2] for pr in prs])
     worst = {}
     tables = [(n, s) for n in (16, 32, 64) for s in ibl.DFG_SAMPLING]
-    for size, texels in [*tables, (128, "edge")]:  # and the default table
-        t = ibl.dfg_lut(size=size, sampling=texels, sheen=False)
-        e_lut, _ = ibl.lookup_albedo(
+    # And the default table, whose scale, bias and E_avg are those of
+    # dfg_lut(sheen=False) (the sheen channel is an extra output).
+    for size, texels in [*tables, (128, "edge")]:
+        if size == 128:
+            t = table
+        else:
+            t = ibl.dfg_lut(size=size, sampling=texels, sheen=False)
+        e_lut, compensated = _kulla_conty_albedos(
             t, jnp.asarray(mus)[None, :], jnp.asarray(prs)[:, None]
         )
-        furnace = (
-            e_true
-            + ibl.specular_albedo(
-                t,
-                jnp.asarray(mus)[None, :],
-                jnp.asarray(prs)[:, None],
-                jnp.ones(3),
-                multiple_scattering="kulla_conty2017",
-            )[..., 0]
-            - np.asarray(e_lut)
-        )
+        furnace = e_true + np.asarray(compensated) - np.asarray(e_lut)
         error = np.abs(np.asarray(furnace) - 1.0)
         worst[size, texels] = error[:, grazing.size :].max()
         worst[size, texels, "all"] = error.max()
@@ -475,15 +527,25 @@ def test_white_furnace_small_tables_edge_vs_centre(x64: None) -> None:
     assert worst[128, "edge", "all"] <= FURNACE_RTOL_64_EDGE
 
 
+@jax.jit
+def _white_albedos(
+    t: ibl.DFGTable, mu: jax.Array, pr: jax.Array
+) -> tuple[dict[str, jax.Array], tuple[jax.Array, jax.Array]]:
+    """specular_albedo of white per multiple-scattering mode, and lookup_dfg."""
+    albedos = {
+        mode: ibl.specular_albedo(t, mu, pr, jnp.ones(3), multiple_scattering=mode)
+        for mode in ("kulla_conty2017", "filament", "none")
+    }
+    return albedos, ibl.lookup_dfg(t, mu, pr)
+
+
 def test_compensated_albedos_are_exact_for_white(table: ibl.DFGTable) -> None:
     mu = jnp.linspace(0.0, 1.0, 11)
     pr = jnp.linspace(0.0, 1.0, 11)[:, None]
+    albedos, (scale, bias) = _white_albedos(table, mu, pr)
     for mode in ("kulla_conty2017", "filament"):
-        e = ibl.specular_albedo(table, mu, pr, jnp.ones(3), multiple_scattering=mode)
-        np.testing.assert_allclose(e, 1.0, atol=1e-5)
-    e = ibl.specular_albedo(table, mu, pr, jnp.ones(3))
-    scale, bias = ibl.lookup_dfg(table, mu, pr)
-    np.testing.assert_allclose(e[..., 0], scale + bias, rtol=1e-6)
+        np.testing.assert_allclose(albedos[mode], 1.0, atol=1e-5, err_msg=mode)
+    np.testing.assert_allclose(albedos["none"][..., 0], scale + bias, rtol=1e-6)
 
 
 def test_average_fresnel_against_quadrature(x64: None) -> None:
@@ -630,7 +692,7 @@ def test_gradients_are_finite_at_the_edges(small_table: ibl.DFGTable) -> None:
         lobe = ibl.kulla_conty_lobe(t, mu, 1.0 - mu, pr)
         return scale + bias + jnp.sum(e) + jnp.sum(c) + lobe
 
-    grad = jax.grad(total, argnums=(0, 1))
+    grad = jax.jit(jax.grad(total, argnums=(0, 1)))
     for mu in (0.0, 1.0):
         for pr in (0.0, 1.0):
             g = grad(jnp.float32(mu), jnp.float32(pr))
@@ -652,9 +714,10 @@ def test_gradients_are_finite_at_the_edges(small_table: ibl.DFGTable) -> None:
         )
         return jnp.sum(f)
 
+    shade_grad = jax.jit(jax.grad(shade, argnums=(0, 1)))
     for pr in (0.0, 1.0):
         for cos_v in (0.0, 1.0 - 1e-7):
-            g = jax.grad(shade, argnums=(0, 1))(jnp.float32(pr), jnp.float32(cos_v))
+            g = shade_grad(jnp.float32(pr), jnp.float32(cos_v))
             assert np.all(np.isfinite(g)), (pr, cos_v, g)
 
 

@@ -3,13 +3,16 @@
 Every recovery renders a target with known parameters (noise-free, float32), starts
 from other values and fits them back with :func:`jaxpbr.inverse.fit_render`. The
 issue's acceptance is 1e-2 (absolute, on parameters of order 1); measured errors
-are in each test's comment. The renders are tiny (24^2 to 64^2) and every render
-function is a module-level function, so each fit compiles once.
+are in each test's comment. The renders are tiny (24^2 to 32^2) and every render
+function is a module-level function, so each fit compiles once; targets are
+rendered by module-level jitted functions (one program each, not the render's
+operations compiled one by one).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import math
 
@@ -62,6 +65,7 @@ def quad(tmp_path_factory):
     return scene, view, proj
 
 
+@functools.partial(jax.jit, static_argnames="resolution")
 def _visibility(scene, view, proj, resolution):
     clip = transform_points(proj @ view, scene.positions)
     return rasterize_scene(clip, scene, resolution=resolution)
@@ -152,21 +156,31 @@ def test_display_loss_gradients_wrt_exposure_and_tone_curve():
         for k, v in tonemap.default_params("aces_narkowicz2016").items()
     }
     p0["exposure"] = jnp.asarray(0.3)
-    grad = jax.grad(loss)(p0)
+    grad = jax.jit(jax.grad(loss))(p0)
+    names = list(p0)
+    h = 1e-4
     with jax.enable_x64(True):
-        for name in p0:
-            h = 1e-4
-            hi = {**p0, name: jnp.asarray(p0[name], jnp.float64) + h}
-            lo = {**p0, name: jnp.asarray(p0[name], jnp.float64) - h}
-            fd = (loss(hi) - loss(lo)) / (2 * h)
-            assert float(grad[name]) == pytest.approx(float(fd), rel=2e-3, abs=1e-7)
-            assert abs(float(grad[name])) > 1e-5, name
+        # Every parameter's +-h in one program: row i of the steps moves names[i].
+        x = {k: jnp.asarray(v, jnp.float64) for k, v in p0.items()}
+        steps = h * jnp.concatenate([jnp.eye(len(names)), -jnp.eye(len(names))])
+
+        @jax.jit
+        def shifted_losses(steps):
+            return jax.vmap(
+                lambda d: loss({k: x[k] + d[i] for i, k in enumerate(names)})
+            )(steps)
+
+        values = np.asarray(shifted_losses(steps))
+    fds = (values[: len(names)] - values[len(names) :]) / (2 * h)
+    for name, fd in zip(names, fds, strict=True):
+        assert float(grad[name]) == pytest.approx(float(fd), rel=2e-3, abs=1e-7), name
+        assert abs(float(grad[name])) > 1e-5, name
 
 
 def test_transform_scene_moves_one_object(quad):
     scene, _, _ = quad
     m = rigid_transform(jnp.array([math.pi / 2, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0]))
-    moved = inverse.transform_scene(scene, m, vertices=jnp.arange(4) < 2)
+    moved = jax.jit(inverse.transform_scene)(scene, m, vertices=jnp.arange(4) < 2)
     # Vertices 0 and 1 are rotated a quarter turn about x (y -> z) and lifted.
     np.testing.assert_allclose(moved.positions[0], [-1.0, 2.0, 0.0], atol=1e-6)
     np.testing.assert_allclose(moved.normals[0], [0.0, 0.0, 1.0], atol=1e-6)
@@ -233,7 +247,7 @@ def test_recover_texel_maps_in_log_space(quad):
         "roughness": jax.random.uniform(keys[1], n, minval=0.2, maxval=0.8),
         "metallic": jax.random.uniform(keys[2], n, minval=0.1, maxval=0.9),
     }
-    target = render_maps(truth, scene, view, proj, lights, vis)
+    target = jax.jit(render_maps)(truth, scene, view, proj, lights, vis)
     start = {k: jnp.full_like(v, 0.5) for k, v in truth.items()}
     result, _ = inverse.fit_render(
         render_maps,
@@ -267,7 +281,17 @@ def render_lit(p, scene, view, proj, known, vis):
     return render_material(p, scene, view, proj, lights, vis)
 
 
-def test_recover_material_and_light_position_in_display_space(quad):
+@pytest.fixture(scope="module")
+def lit(quad):
+    """The quad's 32 x 32 visibility, the known light and the render of the truth."""
+    scene, view, proj = quad
+    vis = _visibility(scene, view, proj, (32, 32))
+    known = jnp.array(KNOWN_LIGHT)
+    truth = MATERIAL | {"position": jnp.array(LIGHT)}
+    return vis, known, truth, jax.jit(render_lit)(truth, scene, view, proj, known, vis)
+
+
+def test_recover_material_and_light_position_in_display_space(quad, lit):
     # The quad's base colour, metallic and roughness factors and the position of
     # one of its two point lights (placed 0.5 m off), together. In display space
     # (AgX, sRGB) all seven land (measured: 75 iterations, largest error 2e-5).
@@ -277,10 +301,7 @@ def test_recover_material_and_light_position_in_display_space(quad):
     # roughness 0.6 off; the tone curve compresses the highlights without
     # flattening the diffuse gradient that places the light.
     scene, view, proj = quad
-    vis = _visibility(scene, view, proj, (32, 32))
-    known = jnp.array(KNOWN_LIGHT)
-    truth = MATERIAL | {"position": jnp.array(LIGHT)}
-    target = render_lit(truth, scene, view, proj, known, vis)
+    vis, known, truth, target = lit
     start = {k: jnp.full_like(v, 0.5) for k, v in MATERIAL.items()}
     start["position"] = jnp.array([0.1, 1.0, 0.0])
     constraints = {k: "unit_interval" for k in MATERIAL} | {"position": "real"}
@@ -313,19 +334,10 @@ def render_exposed(p, radiance):
     return p["exposure"] * radiance
 
 
-def test_recover_exposure_from_a_tone_mapped_image(quad):
+def test_recover_exposure_from_a_tone_mapped_image(lit):
     # The exposure of a photograph of known radiance: the display-space loss is
     # all that sees it (under AgX, whose curve is monotonic).
-    scene, view, proj = quad
-    vis = _visibility(scene, view, proj, (32, 32))
-    radiance = render_lit(
-        MATERIAL | {"position": jnp.array(LIGHT)},
-        scene,
-        view,
-        proj,
-        jnp.array(KNOWN_LIGHT),
-        vis,
-    )
+    radiance = lit[-1]
     truth = {"exposure": jnp.asarray(2.5)}
     result, _ = inverse.fit_render(
         render_exposed,
@@ -347,21 +359,28 @@ def egg(subdivisions=2):
     return v, jnp.asarray(f, jnp.int32)
 
 
+# Notebook 09 fits the same pose with the same render, resolution and tolerance:
+# in `make test` the fit's programs then come from the persistent compilation
+# cache for whichever of the two runs second.
+SILHOUETTE_RESOLUTION = (32, 32)
+
+
 def render_silhouettes(p, vertices, triangles, topology, views, proj):
     model = rigid_transform(p["rotation"], p["translation"])
     clip = transform_points(proj @ views @ model, vertices)
-    s = inverse.silhouette(clip, triangles, resolution=(64, 64), topology=topology)
+    s = inverse.silhouette(
+        clip, triangles, resolution=SILHOUETTE_RESOLUTION, topology=topology
+    )
     return s[..., None]
 
 
 def test_recover_pose_from_silhouettes():
     # Rotation (17, 23 and 11 degrees about the axes) and translation of an egg
     # from its antialiased silhouettes in three views (front, side, top), starting
-    # from the identity. Measured: 25 iterations, errors 9e-4 rad and 3e-4 m. The
-    # loss stalls at 1.5e-5 (a few pixels' worth): antialiasing blends only pixel
-    # pairs across a detected silhouette, so coverage stays discrete at a few
-    # pixels (edges at 45 degrees, slivers), and the loss has small steps there
-    # that a line search can stop at.
+    # from the identity, at 32 x 32 pixels. Measured: 20 iterations, errors 2e-7
+    # rad and 1e-6 m. Antialiasing blends only pixel pairs across a detected
+    # silhouette, so coverage stays discrete at a few pixels (edges at 45 degrees,
+    # slivers), and the loss has small steps there that a line search can stop at.
     vertices, triangles = egg()
     topology = antialias_topology(triangles)
     eyes = jnp.array([[0.0, 0.5, 4.0], [4.0, 1.0, 0.5], [0.5, 4.0, 1.0]])
@@ -373,9 +392,9 @@ def test_recover_pose_from_silhouettes():
         "translation": jnp.array([0.1, -0.05, 0.15]),
     }
     data = (vertices, triangles, topology, views, proj)
-    target = render_silhouettes(truth, *data)
+    target = jax.jit(render_silhouettes)(truth, *data)
     start = {"rotation": jnp.zeros(3), "translation": jnp.zeros(3)}
     result, _ = inverse.fit_render(
-        render_silhouettes, start, target, *data, tolerance=1e-6
+        render_silhouettes, start, target, *data, tolerance=1e-5
     )
     _check_recovered(result, truth)

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _optimized import optimized_jit
 from _tolerances import MONTE_CARLO_SIGMAS
 from conftest import BATCH_SHAPES
 
@@ -36,8 +37,11 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 1.0])
 # notebook 05): its bounds below are the measured accuracy plus a margin, so that
 # a regression fails. The shape correction with 16 cells per edge meets it.
 ACCEPT_RTOL = 0.05
-# 65536 samples: relative standard error <= 0.65 % (measured), 1.5 s on 2 cores.
+# 65536 samples: relative standard error <= 0.65 % (measured). 180 lights times
+# that many samples is execution-bound: compiled at the default optimisation
+# level (tests/_optimized.py), not the suite's -O0.
 ACCEPT_SAMPLES = 65536
+_REFERENCE = optimized_jit(ltc.area_light_reference, static_argnames=("num_samples",))
 # Lights centred on the reflection direction, n.v >= 0.5: measured max 6.6 %.
 MIRROR_RTOL = 0.08
 # Whole issue region: measured median 4 %, ~60 % of lights within 5 %.
@@ -208,6 +212,9 @@ def _scene(batch: tuple[int, ...]) -> tuple[ltc.AreaLight, tuple[jax.Array, ...]
 
 
 _SHADE = jax.jit(ltc.shade_area_light)
+_SHADE_ONE_CELL = jax.jit(
+    functools.partial(ltc.shade_area_light, shape_correction=True)
+)
 _SHADE_CORRECTED = jax.jit(
     functools.partial(ltc.shade_area_light, shape_correction=True, subdivisions=16)
 )
@@ -376,10 +383,8 @@ def _acceptance_scene() -> tuple[ltc.AreaLight, tuple[jax.Array, ...], np.ndarra
 
 def test_acceptance_against_monte_carlo() -> None:
     light, args, info = _acceptance_scene()
-    got = np.asarray(ltc.shade_area_light(ltc.shipped_table(), light, *args)[:, 0])
-    ref = ltc.area_light_reference(
-        jax.random.key(7), light, *args, num_samples=ACCEPT_SAMPLES
-    )
+    got = np.asarray(_SHADE(ltc.shipped_table(), light, *args)[:, 0])
+    ref = _REFERENCE(jax.random.key(7), light, *args, num_samples=ACCEPT_SAMPLES)
     want = np.asarray(ref.radiance[:, 0])
     se = np.asarray(ref.standard_error[:, 0])
     # The reference's own uncertainty, removed from each error (5 sigma).
@@ -404,9 +409,7 @@ def test_acceptance_against_monte_carlo() -> None:
     assert np.mean(err <= ACCEPT_RTOL) >= WITHIN_FRACTION
 
     # The shape correction (one cell), against the same reference.
-    corrected = np.asarray(
-        ltc.shade_area_light(ltc.shipped_table(), light, *args, shape_correction=True)
-    )[:, 0]
+    corrected = np.asarray(_SHADE_ONE_CELL(ltc.shipped_table(), light, *args))[:, 0]
     err_c = np.maximum(np.abs(corrected - want) - MONTE_CARLO_SIGMAS * se, 0.0) / want
     rel_c = np.abs(corrected - want) / want
     for name, m in (

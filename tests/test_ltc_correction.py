@@ -19,7 +19,13 @@ import pytest
 from _tolerances import MONTE_CARLO_SIGMAS
 from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
-from test_ltc import _acceptance_scene, gradient_edge_cases
+from test_ltc import (
+    _REFERENCE,
+    _SHADE,
+    ACCEPT_SAMPLES,
+    _acceptance_scene,
+    gradient_edge_cases,
+)
 from test_ltc_disk import _round_lights
 
 from jaxpbr import ltc
@@ -29,11 +35,12 @@ from jaxpbr import ltc
 TILING_RTOL = 1e-9
 # Dielectric (f0 = 0.04) quads of the acceptance scene, 16 cells per edge, against
 # a 65536-sample reference: measured 100 % within 5 %, max 4.9 % beyond 5 sigma
-# (32768 samples, as here: the same)
-# (plain LTC: 46 % within 5 %, max 33x: its Fresnel is the lobe's mean).
+# (32768 samples: the same) (plain LTC: 46 % within 5 %, max 33x: its Fresnel is
+# the lobe's mean). The reference is the acceptance test's program (f0 is one of
+# its arguments), compiled once for both.
 DIELECTRIC_WITHIN = 0.97
 DIELECTRIC_MAX_RTOL = 0.1
-DIELECTRIC_SAMPLES = 32768
+DIELECTRIC_SAMPLES = ACCEPT_SAMPLES
 # 24 triangles and pentagons at random placements (some across the horizon), 8
 # cells per edge: measured raw max 2.6 % (one cell: 27 %).
 POLYGON_MAX_RTOL = 0.05
@@ -177,14 +184,12 @@ def test_dielectric_fresnel_converges() -> None:
     light, args, _ = _acceptance_scene()
     args = (*args[:4], jnp.full_like(args[4], 0.04))
     table = ltc.shipped_table()
-    ref = ltc.area_light_reference(
-        jax.random.key(5), light, *args, num_samples=DIELECTRIC_SAMPLES
-    )
+    ref = _REFERENCE(jax.random.key(5), light, *args, num_samples=DIELECTRIC_SAMPLES)
     want = np.asarray(ref.radiance[:, 0])
     se = np.asarray(ref.standard_error[:, 0])
     err = {}
     for name, out in (
-        ("plain", ltc.shade_area_light(table, light, *args)),
+        ("plain", _SHADE(table, light, *args)),
         ("16 x 16 cells", _corrected(16)(table, light, *args)),
     ):
         got = np.asarray(out)[:, 0]
