@@ -22,6 +22,8 @@ nav:
   - Split-sum error: ibl_error.md
   - Rendering: rendering.md
   - Inverse rendering: inverse.md
+  - Compilation cache: compilation_cache.md
+  - Compile time: compile_time.md
   - API:
       - jaxpbr.brdf: api/brdf.md
       - jaxpbr.sampling: api/sampling.md
@@ -39,6 +41,7 @@ nav:
       - jaxpbr.raster.shadow: api/shadow.md
       - jaxpbr.texture: api/texture.md
       - jaxpbr.gltf: api/gltf.md
+      - jaxpbr.compilation: api/compilation.md
 
 # mkdocs serve rebuilds when the docstrings or the benchmark figures change.
 watch:
