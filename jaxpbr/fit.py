@@ -352,8 +352,13 @@ def _lbfgs(fun: Callable[..., Array], names: tuple[str, ...], tolerance: float) 
     """The L-BFGS solver of ``fun`` over unconstrained parameters (stepped by hand)."""
     import jaxopt  # see _solve
 
+    # The loss is traced once per argument signature, not once per program: the
+    # start (_history_start) and the chunk (_history_steps) each contain it, and
+    # JAX's trace cache, keyed by the function, serves the second from the first.
+    loss = jax.jit(fun)
+
     def objective(u: Params, *data: Any) -> Array:
-        return fun(_map_leaves(u, names, 0), *data)
+        return loss(_map_leaves(u, names, 0), *data)
 
     # Backtracking to the strong Wolfe conditions, not jaxopt's default zoom search:
     # zoom traces the loss and its gradient in several places, so a fit through a
