@@ -930,6 +930,20 @@ def lookup_equirect(
 # --------------------------------------------------------------------------------
 
 
+def _padded_corners(size: int) -> list[tuple[int, int, int, int, int]]:
+    """``(face, i, j, i_in, j_in)`` of the 24 corners of the padded faces.
+
+    ``i, j``: the corner's row and column in the ``(size + 2)^2`` grid; ``i_in,
+    j_in``: the face's own corner texel beside it.
+    """
+    p = size + 2
+    return [
+        (f, i, j, 1 if i == 0 else p - 2, 1 if j == 0 else p - 2)
+        for f in range(6)
+        for i, j in ((0, 0), (0, p - 1), (p - 1, 0), (p - 1, p - 1))
+    ]
+
+
 @functools.lru_cache(maxsize=32)
 def _border_sources(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gather indices building the padded faces from the flat ``6 size^2`` texels.
@@ -961,18 +975,11 @@ def _border_sources(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     source[:, 1:-1, 1:-1] = own + ii * size + jj
     corners = []
     corner_sources = []
-    for f in range(6):
-        for i, j in ((0, 0), (0, p - 1), (p - 1, 0), (p - 1, p - 1)):
-            ii_in = 1 if i == 0 else p - 2
-            jj_in = 1 if j == 0 else p - 2
-            corners.append((f * p + i) * p + j)
-            corner_sources.append(
-                [
-                    source[f, ii_in, jj_in],
-                    source[f, i, jj_in],
-                    source[f, ii_in, j],
-                ]
-            )
+    for f, i, j, ii_in, jj_in in _padded_corners(size):
+        corners.append((f * p + i) * p + j)
+        corner_sources.append(
+            [source[f, ii_in, jj_in], source[f, i, jj_in], source[f, ii_in, j]]
+        )
     return (
         source.reshape(-1),
         np.asarray(corners, dtype=np.int64),
@@ -1108,15 +1115,12 @@ def _border_corners(size: int) -> tuple[np.ndarray, np.ndarray]:
 
     corners = []
     corner_sources = []
-    for f in range(6):
-        for i, j in ((0, 0), (0, p - 1), (p - 1, 0), (p - 1, p - 1)):
-            ii_in = 1 if i == 0 else p - 2
-            jj_in = 1 if j == 0 else p - 2
-            corners.append((f * p + i) * p + j)
-            own = (f * size + ii_in - 1) * size + jj_in - 1
-            along_row = border(f, 0 if i == 0 else 1, jj_in - 1)
-            along_col = border(f, 2 if j == 0 else 3, ii_in - 1)
-            corner_sources.append([own, along_row, along_col])
+    for f, i, j, ii_in, jj_in in _padded_corners(size):
+        corners.append((f * p + i) * p + j)
+        own = (f * size + ii_in - 1) * size + jj_in - 1
+        along_row = border(f, 0 if i == 0 else 1, jj_in - 1)
+        along_col = border(f, 2 if j == 0 else 3, ii_in - 1)
+        corner_sources.append([own, along_row, along_col])
     return np.asarray(corners, np.int32), np.asarray(corner_sources, np.int32)
 
 

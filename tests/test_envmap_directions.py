@@ -22,19 +22,18 @@ SIZES = (1, 3, 8, 64, 128, 256)
 
 
 @pytest.mark.parametrize("size", SIZES)
-def test_cube_texel_directions_match_float64(size, float_dtype):
-    got = np.asarray(envmap.cube_texel_directions(size, dtype=float_dtype))
+@pytest.mark.parametrize(
+    "grid, reference",
+    [
+        (envmap.cube_texel_directions, envmap._np_cube_directions),
+        (envmap.equirect_texel_directions, envmap._np_equirect_directions),
+    ],
+    ids=["cube", "equirect"],
+)
+def test_texel_directions_match_float64(grid, reference, size, float_dtype):
+    got = np.asarray(grid(size, dtype=float_dtype))
     assert got.dtype == float_dtype
-    want = envmap._np_cube_directions(size)
-    eps = np.finfo(float_dtype).eps
-    np.testing.assert_array_less(np.abs(got - want), _DIRECTION_ULPS * eps)
-
-
-@pytest.mark.parametrize("height", SIZES)
-def test_equirect_texel_directions_match_float64(height, float_dtype):
-    got = np.asarray(envmap.equirect_texel_directions(height, dtype=float_dtype))
-    assert got.dtype == float_dtype
-    want = envmap._np_equirect_directions(height)
+    want = reference(size)
     eps = np.finfo(float_dtype).eps
     np.testing.assert_array_less(np.abs(got - want), _DIRECTION_ULPS * eps)
 
