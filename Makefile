@@ -31,7 +31,7 @@ PYTEST_DIST ?= worksteal
 JAX_CACHE ?= $(CURDIR)/.cache/jax
 # The test stages compile with XLA's backend (LLVM) optimisation level 0: the
 # suite is compile-bound (small inputs), and -O0 cut its time by 15-25 % on the
-# 2-core CI machine (session 6: 105 -> 79 s on a compile-heavy sample, 137 ->
+# 2-core CI machine (105 -> 79 s on a compile-heavy sample, 137 ->
 # 118 s on fits and Monte Carlo references). XLA CPU does no fast-math at any
 # level; results differ from -O2's by float32 rounding (operation order), which
 # only ill-conditioned quantities show (a tiny light's fetch point, see

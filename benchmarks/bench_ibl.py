@@ -871,7 +871,7 @@ def main() -> None:
         t = ok["prefilter"]["best_s"]
         met = "met" if t < PREFILTER_GOAL_S else "NOT met"
         full = args.size == 128 and args.source_size == 256
-        note = "" if full else " (not the issue's sizes: --quick or options)"
+        note = "" if full else " (not the default sizes: --quick or options)"
         print(f"  prefilter {t:.3f} s < {PREFILTER_GOAL_S} s: {met}{note}")
     if "shade" in ok:
         t = ok["shade"]["best_s"]

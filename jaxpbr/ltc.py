@@ -139,7 +139,7 @@ mirror direction, the zenith or off the plane of incidence, roughness 0.2-1 and
 ``n.v`` 0.2-1 (180 lights): median relative error 4.1 %, 61 % within 5 %,
 max 3.2 (a small light far in the tail of a narrow grazing lobe, where the
 radiance is 1e-4 of the peak's). Lights centred on the reflection with ``n.v >=
-0.5``: median 1 %, max 6.5 %. **The plain LTC does not meet the issue's 5 %
+0.5``: median 1 %, max 6.5 %. **The plain LTC does not meet a 5 %
 bound everywhere** in its region; the tests pin its measured accuracy. With
 :func:`shade_area_light`'s ``shape_correction`` (the lobe-to-LTC ratio at the
 mean direction of each of ``subdivisions^2`` cells of the light, not in the
@@ -148,7 +148,7 @@ max 4.8 %, and 16, max 2.6 %: **every light within 5 %** (table in
 :func:`shade_area_light`). Disks and spheres as polar cells: 4 rings of 16
 cells, max 1.7 % over 40 of each.
 
-**Why the plain LTC is not within 5 %** (issue 6; the 180 lights against a
+**Why the plain LTC is not within 5 %** (the 180 lights against a
 262144-sample reference, relative standard error <= 0.33 %, plus 64 random quads
 per ``(n.v, roughness)``). Neither the lookup nor the solver is the cause: cells
 re-fitted at each light's exact ``(n.v, roughness)`` give the table's numbers
@@ -165,7 +165,7 @@ part of the lobe are within the bound: :math:`\int_P t \ge 0.1` at ``n.v >=
 0.8`` or :math:`\ge 0.3` at ``n.v >= 0.5``: max 5.0 % and 3.2 %. These numbers
 are for ``f0 = f90 = 1``; for a dielectric (``f0 = 0.04``) the Fresnel split
 (the lobe's mean Fresnel applied to every light) adds its own error where a
-light's half-vectors are far from the peak's (session 7, 65536-sample reference:
+light's half-vectors are far from the peak's (65536-sample reference:
 median 6.8 %, max 33x over the 180 lights; the shape correction evaluates the
 Fresnel factor per cell: 16 cells per edge, max 4.9 % beyond the reference's
 noise).

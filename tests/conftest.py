@@ -86,7 +86,7 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
 
 
 # Test modules by their total run time in the unit stage, longest first (from
-# `--durations` on the 2-core CI machine, session 6). Handing the longest modules
+# `--durations` on the 2-core CI machine). Handing the longest modules
 # out first is the longest-processing-time rule for two workers: what is left at
 # the end, when one worker may idle, is short tests and doctests. Only the order
 # changes; a module missing here runs after these, in collection order.

@@ -90,7 +90,7 @@ def test_textbook_ggx_denominator_loses_precision_near_the_peak() -> None:
 
 # ndf_ggx on exactly representable cosines: alpha^2 c^2 + s^2 is a sum of two
 # positive terms (relative error <= ~3 eps), squared and divided (~3 eps more):
-# ~6 eps = 7e-7; 1e-5 is the bound.
+# ~6 eps = 7e-7; the bound is 1e-5.
 NDF_EXACT_INPUT_RTOL = 1e-5
 
 
@@ -204,7 +204,7 @@ def _relative_errors(batch: dict[str, np.ndarray], fn=_evaluate) -> np.ndarray:
 
 
 # Away from the two ill-conditioned regimes (n.v, n.l >= 0.1, alpha >= 0.04, so
-# 2/alpha <= 50 and 1/(n.v + n.l) <= 5): the bound. Measured: 3.7e-6.
+# 2/alpha <= 50 and 1/(n.v + n.l) <= 5): the bound. Measured: 3.7e-6.
 WELL_CONDITIONED_RTOL = 1e-5
 
 
@@ -249,7 +249,7 @@ def test_evaluate_float32_error_follows_its_conditioning() -> None:
 # precision="compensated" computes the dot products, v + l and n x (v + l) with
 # error-free transformations: the conditioning terms 2/alpha and 1/(n.v + n.l)
 # then multiply roundings of twice the precision, and the float32 result is within
-# the bound everywhere. Measured: max 8e-7 over the whole domain.
+# the bound everywhere. Measured: max 8e-7 over the whole domain.
 COMPENSATED_RTOL = 1e-5
 
 

@@ -199,7 +199,7 @@ def test_ior_from_f0_round_trip(x64: None) -> None:
 # Relative error allowed in ∫ D (n.h) dω = 1. The rules above are exact to rounding
 # for GGX and converge to < 1e-13 for the other NDFs at the node counts used
 # (measured by doubling them); 1e-9 leaves room for the rounding of a 1.6e4-term sum
-# while still being 1e6 times tighter than the 1e-3.
+# while still being 1e6 times tighter than the 1e-3 acceptance bound.
 NDF_NORMALISATION_RTOL = 1e-9
 
 ALPHAS = (0.02, 0.05, 0.1, 0.3, 0.6, 1.0)
@@ -749,7 +749,7 @@ def _sheen_albedo(mus: np.ndarray, alphas: np.ndarray, *, n: int = 128) -> np.nd
 
 
 # Allowed error of Dassault's analytic fit of the sheen albedo where it is used, n.v
-# >= 0.1: the bound. Measured here: 0.0792 (alpha = 0.64, n.v = 1).
+# >= 0.1: the bound. Measured here: 0.0792 (alpha = 0.64, n.v = 1).
 SHEEN_FIT_ATOL = 0.08
 # Below n.v = 0.1 the fit is much worse (0.329 at n.v = 0.005, alpha = 0.07, where it
 # gives 0.66 for an albedo of 0.99): a property of Dassault's fit, which this bound

@@ -235,7 +235,7 @@ def test_bad_arguments_raise_before_solving(call, message):
 
 GREY = np.linspace(0.0, 16.0, 801)
 # Narkowicz 2016 reports 0.0138 as the largest error of his rational fit of the ACES
-# curve (blog post "ACES Filmic Tone Mapping Curve"); the acceptance bound.
+# curve (blog post "ACES Filmic Tone Mapping Curve"); the acceptance bound.
 NARKOWICZ_PUBLISHED_MAX_ERROR = 0.0138
 
 

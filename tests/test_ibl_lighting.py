@@ -55,7 +55,7 @@ irradiance_reference = jax.jit(ibl.irradiance_reference)
 irradiance_cube = jax.jit(ibl.irradiance_cube, static_argnames=("size", "source_size"))
 lookup_cube = jax.jit(envmap.lookup_cube)
 
-# Acceptance bound of issue 5: mean relative error of SH irradiance against the
+# Acceptance bound: mean relative error of SH irradiance against the
 # exact convolution, on every map. Nine coefficients alone miss it on the maps
 # with a sun or lamps (the solid-angle mean of |E_sh - E| / E, measured on the
 # 64 x 32 maps: 1.6 % to 56 %; relative to the mean irradiance, 1.1 % to 12 %):

@@ -27,7 +27,7 @@ MU = jnp.array([0.9, 0.5, 0.2])
 
 
 def test_constant_environment_gives_albedo_times_radiance(x64):
-    # The acceptance: within 3 standard errors of L E(v), E from the
+    # Acceptance: within 3 standard errors of L E(v), E from the
     # deterministic MIS integrator with 4096 points (its own error is < 1e-4, far
     # below the reference's standard errors of ~3e-3).
     sky = jnp.full((16, 32, 3), 1.5)

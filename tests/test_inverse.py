@@ -2,7 +2,7 @@
 
 Every recovery renders a target with known parameters (noise-free, float32), starts
 from other values and fits them back with :func:`jaxpbr.inverse.fit_render`. The
-issue's acceptance is 1e-2 (absolute, on parameters of order 1); measured errors
+acceptance is 1e-2 (absolute, on parameters of order 1); measured errors
 are in each test's comment. The renders are tiny (24^2 to 32^2) and every render
 function is a module-level function, so each fit compiles once; targets are
 rendered by module-level jitted functions (one program each, not the render's
@@ -35,7 +35,7 @@ from jaxpbr.raster import (
 )
 from jaxpbr.raster.gbuffer import rasterize_scene
 
-# The acceptance for recovered parameters ("to within 1e-2").
+# Acceptance for recovered parameters ("to within 1e-2").
 RECOVERY_ATOL = 1e-2
 EYE = (0.0, 2.0, 2.0)
 TEXELS = 3  # per side of the recovered maps

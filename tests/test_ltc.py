@@ -52,7 +52,7 @@ WITHIN_FRACTION = 0.5
 CORRECTED_MEDIAN_RTOL = 0.01
 CORRECTED_WITHIN_FRACTION = 0.8
 CORRECTED_MAX_RTOL = 0.7
-# With 16 cells per edge: measured max 2.6 %, the bound for every light
+# With 16 cells per edge: measured max 2.6 %, within ACCEPT_RTOL for every light
 # (8 cells: max 4.8 %, 3.8 % beyond 5 sigma of the reference).
 SUBDIVIDED_MAX_RTOL = ACCEPT_RTOL
 # The edge integral against float64 area quadrature of the form factor: the
@@ -427,7 +427,7 @@ def test_acceptance_against_monte_carlo() -> None:
     # It improves on the plain LTC where that is worst.
     assert np.quantile(rel_c, 0.9) < np.quantile(rel, 0.9)
 
-    # 16 cells per edge: the 5 % for every light (raw relative error).
+    # 16 cells per edge: within 5 % for every light (raw relative error).
     sub = np.asarray(_SHADE_CORRECTED(ltc.shipped_table(), light, *args))[:, 0]
     rel_s = np.abs(sub - want) / want
     print(
