@@ -29,15 +29,19 @@ PYTEST_DIST ?= worksteal
 # unit stage, is loaded rather than compiled again by the other worker, the
 # doctests and the notebooks. A clean checkout starts empty; `make clean` empties it.
 JAX_CACHE ?= $(CURDIR)/.cache/jax
-# The test stages compile with XLA's backend (LLVM) optimisation level 0: the
-# suite is compile-bound (small inputs), and -O0 cut its time by 15-25 % on the
-# 2-core CI machine (105 -> 79 s on a compile-heavy sample, 137 ->
-# 118 s on fits and Monte Carlo references). XLA CPU does no fast-math at any
-# level; results differ from -O2's by float32 rounding (operation order), which
-# only ill-conditioned quantities show (a tiny light's fetch point, see
-# tests/test_ltc_texture.py). Users and benchmarks keep the default; `make unit
-# TEST_XLA_FLAGS=` runs the suite with it too.
-TEST_XLA_FLAGS ?= --xla_backend_optimization_level=0
+# The test stages compile with XLA's backend (LLVM) optimisation level 0 and XLA's
+# older (non-MLIR) fusion emitters: the suite is compile-bound (small inputs). Level
+# 0 cut its time by 15-25 % on the 2-core CI machine; the older emitters then halve
+# what is left of XLA's compile time (375 -> 169 s of compilation on four
+# compile-heavy modules, 347 -> 215 s wall; also on JAX 0.8.0). XLA CPU does no
+# fast-math at any setting; results differ from the default's by float32 rounding
+# (operation order), which only ill-conditioned quantities show (a tiny light's
+# fetch point, see tests/test_ltc_texture.py). Users and benchmarks keep the
+# defaults (for them the older emitters are no gain: the demo render compiles in
+# about the same time and the prefilter runs 2x slower); tests/_optimized.py
+# compiles the few execution-bound references with them; `make unit
+# TEST_XLA_FLAGS=` runs the suite with them too.
+TEST_XLA_FLAGS ?= --xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false
 CPU := JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$(JAX_CACHE) \
 	JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0.5 XLA_FLAGS="$(TEST_XLA_FLAGS)"
 # Directories that do not exist yet (git keeps no empty ones) are left out.

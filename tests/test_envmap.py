@@ -627,8 +627,10 @@ def test_trilinear_lookup() -> None:
     levels = build_cube_mips(faces)
     cube = make_cube_map(levels)
     d = jnp.asarray(random_directions(14, 300), jnp.float32)
-    np.testing.assert_array_equal(
-        lookup_cube_trilinear(cube, d, 0.0), lookup_cube(cube, d)
+    # Level 0 alone, to float32 rounding: the two are separately compiled programs,
+    # which XLA may contract (fused multiply-add) differently.
+    np.testing.assert_allclose(
+        lookup_cube_trilinear(cube, d, 0.0), lookup_cube(cube, d), rtol=4e-7
     )
     per_level = [lookup_cube(make_cube_map(lv), d) for lv in levels]
     for m, want in enumerate(per_level):
@@ -639,9 +641,12 @@ def test_trilinear_lookup() -> None:
     np.testing.assert_allclose(
         mixed, 0.75 * per_level[1] + 0.25 * per_level[2], atol=4 * atol(mixed)
     )
-    # Clamped outside [0, num_levels - 1]; per-direction levels broadcast.
-    np.testing.assert_array_equal(lookup_cube_trilinear(cube, d, 9.0), per_level[-1])
-    np.testing.assert_array_equal(lookup_cube_trilinear(cube, d, -1.0), per_level[0])
+    # Clamped outside [0, num_levels - 1] (to rounding, as at level 0 above);
+    # per-direction levels broadcast.
+    for level, want in ((9.0, per_level[-1]), (-1.0, per_level[0])):
+        np.testing.assert_allclose(
+            lookup_cube_trilinear(cube, d, level), want, rtol=4e-7
+        )
     levels_per_d = jnp.linspace(0.0, 3.0, d.shape[0])
     got = lookup_cube_trilinear(cube, d, levels_per_d)
     one_by_one = jax.jit(jax.vmap(lambda x, lv: lookup_cube_trilinear(cube, x, lv)))(

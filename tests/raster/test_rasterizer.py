@@ -373,15 +373,17 @@ def test_batch_of_views_matches_loop_and_vmap():
             np.asarray(one.triangle_id), np.asarray(mapped.triangle_id)[i]
         )
         # The floats agree to rounding: the three are separately compiled programs
-        # (XLA may fuse and contract them differently).
+        # (XLA may fuse and contract them differently). Barycentrics are ratios of
+        # edge functions whose rounding is relative to values of order one, so a
+        # small coordinate carries an absolute error of a few float32 ulp of 1.
         for a, b, c in zip(
             jax.tree.leaves(one),
             jax.tree.leaves(batched),
             jax.tree.leaves(mapped),
             strict=True,
         ):
-            np.testing.assert_allclose(np.asarray(b)[i], a, rtol=1e-6, atol=1e-7)
-            np.testing.assert_allclose(np.asarray(c)[i], a, rtol=1e-6, atol=1e-7)
+            np.testing.assert_allclose(np.asarray(b)[i], a, rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(np.asarray(c)[i], a, rtol=1e-6, atol=1e-6)
     # A (1, 3) batch keeps its shape (traced only: no extra compilation).
     nested = jax.eval_shape(
         lambda c: raster.rasterize(c, tris, resolution=(16, 16)), clip[None]
