@@ -35,10 +35,21 @@ are not applied: a file that has them loads with a warning that names them.
 **Errors.** An extension outside :data:`SUPPORTED_EXTENSIONS` is reported by name:
 a ``ValueError`` if the file lists it in ``extensionsRequired``, otherwise a
 ``UserWarning`` (or a ``ValueError`` with ``unsupported="error"``), and it is
-recorded in :attr:`SceneInfo.unsupported_extensions`. A broken file (bad GLB
-header or chunk, invalid JSON, an accessor or buffer view outside its buffer, an
-index out of range, a missing buffer or image) raises ``ValueError`` naming the
-file and what is wrong.
+recorded in :attr:`SceneInfo.unsupported_extensions`. Any other problem of a
+file, broken, truncated or hostile, raises ``ValueError`` naming the file and the
+JSON path of what is wrong (``accessors[3].count must be an integer >= 0, got
+-1``), never another exception: the GLB container; the JSON (strict: no NaN,
+nested within Python's recursion limit); the type of every field read, numbers
+finite in float32; every index; accessors and buffer views within their buffers;
+the node hierarchy, which must be a forest (walked iteratively, each node once);
+cameras (``0 < yfov < pi``, ``znear > 0``, ``zfar > znear``, ``xmag`` and
+``ymag`` not 0); NaN or infinite vertex attributes; triangle indices out of range;
+and a scene without triangles. Only ``data:`` URIs and relative paths that resolve
+(symbolic links followed) inside the asset's folder are read. Beyond what the
+file's bytes hold, a file makes the loader allocate at most ``2**24`` components of
+zero-filled accessors, ``2**20`` primitive instances, ``2**24`` vertices and
+triangles after instancing, ``2**28`` decoded texels and 8 texture coordinate sets
+(docs/error_handling.md).
 
 References:
     The Khronos Group. "glTF 2.0 Specification", version 2.0.1, 2021.
@@ -58,10 +69,12 @@ import io as _stdio
 import json
 import math
 import os
+import re
 import struct
 import tempfile
 import urllib.parse
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -454,16 +467,173 @@ _register(Scene, static=("info",))
 # --------------------------------------------------------------------------------------
 # File access
 
+# What one file may make the loader allocate beyond what its own bytes hold. Stored
+# accessors, buffer views and images are bounded by the bytes of the file and of
+# its buffers; these bound the rest, far above any asset this renderer draws
+# (docs/error_handling.md).
+#: Components (``count`` times components per element) of all the accessors without
+#: a ``bufferView`` that one file reads; the specification fills them with zeros.
+_MAX_ZERO_FILLED = 2**24
+#: Vertices, and separately triangles, of the scene after instancing.
+_MAX_SCENE_ELEMENTS = 2**24
+#: Mesh primitives placed by nodes (points and lines included).
+_MAX_INSTANCES = 2**20
+#: Texels of all the images decoded for one file, at their full resolution.
+_MAX_TEXELS = 2**28
+#: Texture coordinate sets: ``TEXCOORD_0`` to ``TEXCOORD_7`` (the specification
+#: asks clients to support two).
+_MAX_TEXCOORD_SETS = 8
 
-def _val(d: dict[str, Any] | None, key: str, default: Any) -> Any:
-    if d is None:
-        return default
-    v = d.get(key)
-    return default if v is None else v
+# The scene is stored in float32: every number read must be a float32 value, and so
+# must every transformed position and matrix, or the cast would make it infinite.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+# Index componentTypes (glTF 2.0 section 3.7.2.1: unsigned byte, short, int).
+_INDEX_COMPONENT_TYPES = (5121, 5123, 5125)
+# glTF 2.0 section 3.6.2.1: byteStride is a multiple of 4 in [4, 252].
+_MAX_BYTE_STRIDE = 252
+_TEXCOORD_NAME = re.compile(r"TEXCOORD_(0|[1-9][0-9]*)")
+# An RFC 3986 scheme: a letter, then letters, digits, "+", "-" or ".", then ":".
+_URI_SCHEME = re.compile(r"([A-Za-z][A-Za-z0-9+.-]*):")
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@dataclasses.dataclass(frozen=True)
+class _Kind:
+    """What a JSON value must be: ``convert`` returns it as Python, or None if not."""
+
+    what: str
+    convert: Callable[[Any], Any]
+
+
+def _as_int(v: Any) -> int | None:
+    # JSON has one number type: 3.0 is the integer 3 (as JSON Schema's "integer").
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, int):
+        return v
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    return None
+
+
+def _as_index(v: Any) -> int | None:
+    i = _as_int(v)
+    return i if i is not None and i >= 0 else None
+
+
+def _as_number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    # An int is compared before float() converts it: float(10**400) overflows.
+    if not abs(v) <= _FLOAT32_MAX:  # also false for NaN
+        return None
+    return float(v)
+
+
+def _as_nonzero(v: Any) -> float | None:
+    x = _as_number(v)
+    return None if x is None or x == 0 else x
+
+
+def _as_texcoord(v: Any) -> int | None:
+    i = _as_index(v)
+    return None if i is None or i >= _MAX_TEXCOORD_SETS else i
+
+
+def _as_stride(v: Any) -> int | None:
+    i = _as_int(v)
+    return None if i is None or i % 4 or not 4 <= i <= _MAX_BYTE_STRIDE else i
+
+
+def _bounded(lo: float, hi: float, what: str, *, open_lo: bool = False) -> _Kind:
+    def convert(v: Any) -> float | None:
+        x = _as_number(v)
+        if x is None or x > hi or x < lo or (open_lo and x == lo):
+            return None
+        return x
+
+    return _Kind(what, convert)
+
+
+def _numbers(n: int) -> _Kind:
+    def convert(v: Any) -> list[float] | None:
+        if not isinstance(v, list) or len(v) != n:
+            return None
+        xs = [_as_number(x) for x in v]
+        return None if None in xs else xs  # type: ignore[return-value]
+
+    return _Kind(f"an array of {n} finite numbers", convert)
+
+
+def _list_of(item: Callable[[Any], Any], what: str) -> _Kind:
+    def convert(v: Any) -> list[Any] | None:
+        if not isinstance(v, list):
+            return None
+        xs = [item(x) for x in v]
+        return None if None in xs else xs
+
+    return _Kind(what, convert)
+
+
+def _is(t: type) -> Callable[[Any], Any]:
+    return lambda v: v if isinstance(v, t) and not isinstance(v, bool) else None
+
+
+_INDEX = _Kind("an integer >= 0", _as_index)
+_NUMBER = _Kind("a finite number", _as_number)
+_POSITIVE = _bounded(0.0, _FLOAT32_MAX, "a finite number > 0", open_lo=True)
+_NON_NEGATIVE = _bounded(0.0, _FLOAT32_MAX, "a finite number >= 0")
+_NONZERO = _Kind("a finite number other than 0", _as_nonzero)
+_YFOV = _bounded(0.0, math.pi, "a number in (0, pi) (radians)", open_lo=True)
+_BOOL = _Kind("true or false", lambda v: v if isinstance(v, bool) else None)
+_STRING = _Kind("a string", _is(str))
+_OBJECT = _Kind("an object", _is(dict))
+_ARRAY = _Kind("an array", _is(list))
+_VEC2, _VEC3, _VEC4, _MAT4 = (_numbers(n) for n in (2, 3, 4, 16))
+_INDICES = _list_of(_as_index, "an array of integers >= 0")
+_STRINGS = _list_of(_is(str), "an array of strings")
+_TEXCOORD = _Kind(
+    f"an integer in [0, {_MAX_TEXCOORD_SETS}) (the texture coordinate sets read)",
+    _as_texcoord,
+)
+_STRIDE = _Kind(f"a multiple of 4 in [4, {_MAX_BYTE_STRIDE}]", _as_stride)
+# A required field: File.get raises when it is absent.
+_REQUIRED: Any = object()
+
+
+def _show(v: Any) -> str:
+    """A JSON value for a message, cut short."""
+    text = json.dumps(v) if isinstance(v, (dict, list, str)) else repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _finite32(a: np.ndarray) -> bool:
+    """Whether every value is finite and representable as float32."""
+    return bool(np.all(np.abs(a) <= _FLOAT32_MAX))
+
+
+def _parse_json(text: bytes) -> Any:
+    """Strict JSON (RFC 8259): UTF-8, no NaN or Infinity; raises ValueError."""
+
+    def constant(name: str) -> Any:
+        raise ValueError(f"{name} is not a JSON number")
+
+    try:
+        return json.loads(text.decode("utf-8"), parse_constant=constant)
+    except RecursionError as error:
+        raise ValueError("nested too deeply") from error
+    except ValueError as error:  # JSONDecodeError, UnicodeDecodeError, int digits
+        raise ValueError(str(error)) from error
 
 
 class _File:
-    """The JSON document and binary buffers of one glTF file, with checked access."""
+    """The JSON document and binary buffers of one glTF file, with checked access.
+
+    Every read of the document goes through :meth:`get` (a field, type-checked, with
+    its JSON path for the message) or :meth:`item` (an element of a top-level
+    array), so a malformed document raises ``ValueError`` naming the file and the
+    JSON path, and nothing else.
+    """
 
     def __init__(self, path: Path, *, max_texture_size: int | None) -> None:
         self.path = path
@@ -476,32 +646,39 @@ class _File:
         if not path.is_file():
             raise FileNotFoundError(f"no such glTF file: {path}")
         data = path.read_bytes()
-        blob = self._check_glb(data) if suffix == ".glb" else None
-        import pygltflib  # A dependency of this module only; imported when used.
-
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                if suffix == ".glb":
-                    doc = pygltflib.GLTF2.load_from_bytes(data)
-                else:
-                    doc = pygltflib.GLTF2.from_json(data.decode("utf-8"))
-        except (ValueError, KeyError, TypeError, UnicodeDecodeError) as error:
-            raise ValueError(f"{path}: not a valid glTF document ({error})") from error
-        if doc is None:
-            raise ValueError(f"{path}: not a valid glTF document")
-        self.json: dict[str, Any] = json.loads(doc.to_json())
-        version = str(_val(self.json.get("asset"), "version", ""))
+        if suffix == ".glb":
+            text, self.blob = self._check_glb(data)
+            try:
+                doc = _parse_json(text)
+            except ValueError as error:
+                raise self._fail(
+                    f"GLB JSON chunk is not valid JSON ({error})"
+                ) from error
+        else:
+            self.blob = None
+            try:
+                doc = _parse_json(data)
+            except ValueError as error:
+                raise self._fail(f"not a valid glTF document ({error})") from error
+        if not isinstance(doc, dict):
+            raise self._fail(
+                f"not a valid glTF document (its JSON is {type(doc).__name__}, not an "
+                "object)"
+            )
+        self.json: dict[str, Any] = doc
+        asset = self.get(doc, "", "asset", _OBJECT, {})
+        version = self.get(asset, "asset", "version", _STRING, "")
         if not version.startswith("2."):
             raise ValueError(f"{path}: asset.version is {version!r}, not glTF 2.x")
-        self.blob = blob
         self.buffers: dict[int, bytes] = {}
+        self.zero_filled = 0  # components of zero-filled accessors read so far
+        self.texels = 0  # texels of images decoded so far
 
     def _fail(self, what: str) -> ValueError:
         return ValueError(f"{self.path}: {what}")
 
-    def _check_glb(self, data: bytes) -> bytes | None:
-        """Validates the GLB container and returns its BIN chunk (or None)."""
+    def _check_glb(self, data: bytes) -> tuple[bytes, bytes | None]:
+        """Validates the GLB container: its JSON chunk and BIN chunk (or None)."""
         if len(data) < 20:
             raise self._fail(f"truncated GLB: {len(data)} bytes, less than a header")
         magic, version, length = struct.unpack_from("<4sII", data, 0)
@@ -528,94 +705,194 @@ class _File:
             offset += 8 + size
         if not chunks or chunks[0][0] != _GLB_JSON:
             raise self._fail("GLB has no JSON chunk first")
-        try:
-            json.loads(chunks[0][1].decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise self._fail(f"GLB JSON chunk is not valid JSON ({error})") from error
         for kind, payload in chunks[1:]:
             if kind == _GLB_BIN:
-                return payload
-        return None
+                return chunks[0][1], payload
+        return chunks[0][1], None
 
-    def item(self, kind: str, index: Any) -> dict[str, Any]:
-        items = self.json.get(kind) or []
-        if not isinstance(index, int) or not 0 <= index < len(items):
-            raise self._fail(f"{kind}[{index}] does not exist ({len(items)} defined)")
-        return items[index]
+    def get(
+        self, obj: dict[str, Any] | None, path: str, key: str, kind: _Kind, default: Any
+    ) -> Any:
+        """``obj[key]`` checked to be ``kind``; ``default`` when absent (or null).
+
+        ``path`` is the JSON path of ``obj`` (``""`` for the document), which the
+        message names with ``key``. ``default`` may be ``_REQUIRED``.
+        """
+        where = f"{path}.{key}" if path else key
+        value = None if obj is None else obj.get(key)
+        if value is None:
+            if default is _REQUIRED:
+                raise self._fail(f"{where} is required")
+            return default
+        out = kind.convert(value)
+        if out is None:
+            raise self._fail(f"{where} must be {kind.what}, got {_show(value)}")
+        return out
+
+    def objects(
+        self, obj: dict[str, Any] | None, path: str, key: str
+    ) -> list[tuple[str, dict[str, Any]]]:
+        """``obj[key]``, an array of objects (maybe absent), with their paths."""
+        where = f"{path}.{key}" if path else key
+        out = []
+        for i, value in enumerate(self.get(obj, path, key, _ARRAY, [])):
+            if not isinstance(value, dict):
+                raise self._fail(f"{where}[{i}] must be an object, got {_show(value)}")
+            out.append((f"{where}[{i}]", value))
+        return out
+
+    def count(self, kind: str) -> int:
+        """The length of the top-level array ``kind`` (0 when absent)."""
+        return len(self.get(self.json, "", kind, _ARRAY, []))
+
+    def item(self, kind: str, index: Any, ref: str | None = None) -> dict[str, Any]:
+        """Element ``index`` of the top-level array ``kind``, which ``ref`` names."""
+        items = self.get(self.json, "", kind, _ARRAY, [])
+        i = _as_index(index)
+        if i is None or i >= len(items):
+            where = f"{ref} is {_show(index)}: " if ref else ""
+            raise self._fail(
+                f"{where}{kind}[{_show(index)}] does not exist ({len(items)} defined)"
+            )
+        if not isinstance(items[i], dict):
+            raise self._fail(f"{kind}[{i}] must be an object, got {_show(items[i])}")
+        return items[i]
 
     def _uri_bytes(self, uri: str, what: str) -> bytes:
-        if uri.startswith("data:"):
+        """The bytes of a ``data:`` URI or of a file inside the asset's folder."""
+        where = f"{what}.uri"
+        scheme = _URI_SCHEME.match(uri)
+        if scheme and scheme.group(1).lower() == "data":
             header, _, payload = uri.partition(",")
             if not header.endswith(";base64"):
-                raise self._fail(f"{what}: data URI is not base64")
+                raise self._fail(f"{where}: data URI is not base64")
             try:
                 return base64.b64decode(payload, validate=True)
             except ValueError as error:
-                raise self._fail(f"{what}: bad base64 data URI ({error})") from error
-        file = self.path.parent / urllib.parse.unquote(uri)
-        if not file.is_file():
-            raise self._fail(f"{what}: file {uri!r} not found next to the asset")
-        return file.read_bytes()
+                raise self._fail(f"{where}: bad base64 data URI ({error})") from error
+        only = "only data: URIs and relative paths inside the asset's folder are read"
+        if scheme:
+            raise self._fail(f"{where} {uri!r} is a {scheme.group(1)}: URI; {only}")
+        name = urllib.parse.unquote(uri)
+        if "\0" in name:
+            raise self._fail(f"{where} {uri!r} has a NUL character")
+        if name.startswith(("/", "\\")) or Path(name).is_absolute():
+            raise self._fail(f"{where} {uri!r} is an absolute path; {only}")
+        try:
+            # Symbolic links resolved, so that one inside the folder that points
+            # out of it is refused too.
+            folder = self.path.parent.resolve()
+            file = (folder / name).resolve()
+        except (OSError, RuntimeError) as error:  # RuntimeError: a symlink loop
+            raise self._fail(f"{where} {uri!r} cannot be resolved ({error})") from error
+        if not file.is_relative_to(folder):
+            raise self._fail(
+                f"{where} {uri!r} resolves to {file}, outside the asset's folder "
+                f"{folder}; {only}"
+            )
+        try:
+            if not file.is_file():
+                raise self._fail(f"{where}: file {uri!r} not found next to the asset")
+            return file.read_bytes()
+        except OSError as error:
+            raise self._fail(f"{where}: cannot read {uri!r} ({error})") from error
 
-    def buffer(self, index: int) -> bytes:
+    def buffer(self, index: int, ref: str) -> bytes:
         if index not in self.buffers:
-            b = self.item("buffers", index)
-            uri = b.get("uri")
+            b = self.item("buffers", index, ref)
+            what = f"buffers[{index}]"
+            uri = self.get(b, what, "uri", _STRING, None)
+            need = self.get(b, what, "byteLength", _INDEX, 0)
             if uri is None:
                 if index != 0 or self.blob is None:
-                    raise self._fail(
-                        f"buffers[{index}] has no uri and no GLB BIN chunk"
-                    )
+                    raise self._fail(f"{what} has no uri and no GLB BIN chunk")
                 data = self.blob
             else:
-                data = self._uri_bytes(uri, f"buffers[{index}]")
-            need = int(_val(b, "byteLength", 0))
+                data = self._uri_bytes(uri, what)
             if len(data) < need:
                 raise self._fail(
-                    f"buffers[{index}] is truncated: {len(data)} bytes, byteLength "
-                    f"is {need}"
+                    f"{what} is truncated: {len(data)} bytes, byteLength is {need}"
                 )
             self.buffers[index] = data
         return self.buffers[index]
 
-    def buffer_view(self, index: int) -> tuple[bytes, int, int, int | None]:
+    def buffer_view(self, index: int, ref: str) -> tuple[bytes, int, int, int | None]:
         """(buffer bytes, start, length, byteStride) of a buffer view, checked."""
-        bv = self.item("bufferViews", index)
-        data = self.buffer(int(_val(bv, "buffer", -1)))
-        start = int(_val(bv, "byteOffset", 0))
-        length = int(_val(bv, "byteLength", 0))
+        bv = self.item("bufferViews", index, ref)
+        what = f"bufferViews[{index}]"
+        data = self.buffer(self.get(bv, what, "buffer", _INDEX, _REQUIRED), what)
+        start = self.get(bv, what, "byteOffset", _INDEX, 0)
+        length = self.get(bv, what, "byteLength", _INDEX, _REQUIRED)
         if start + length > len(data):
             raise self._fail(
-                f"bufferViews[{index}] spans bytes [{start}, {start + length}) of a "
+                f"{what} spans bytes [{start}, {start + length}) of a "
                 f"{len(data)}-byte buffer"
             )
-        return data, start, length, bv.get("byteStride")
+        return data, start, length, self.get(bv, what, "byteStride", _STRIDE, None)
 
-    def accessor(self, index: int) -> np.ndarray:
-        """An accessor as a float32/int array (count, components), normalised."""
-        acc = self.item("accessors", index)
+    def layout(self, index: int, ref: str) -> tuple[str, int, bool]:
+        """(type, componentType, normalized) of an accessor, checked."""
+        acc = self.item("accessors", index, ref)
         what = f"accessors[{index}]"
-        dtype: Any = _COMPONENT_DTYPES.get(int(_val(acc, "componentType", 0)))
-        size = _TYPE_SIZES.get(str(acc.get("type")))
-        if dtype is None or size is None:
+        ctype = self.get(acc, what, "componentType", _INDEX, _REQUIRED)
+        if ctype not in _COMPONENT_DTYPES:
             raise self._fail(
-                f"{what}: unknown componentType {acc.get('componentType')} or type "
-                f"{acc.get('type')!r}"
+                f"{what}.componentType {ctype} is not one of "
+                f"{', '.join(map(str, _COMPONENT_DTYPES))}"
             )
-        count = int(_val(acc, "count", 0))
+        kind = self.get(acc, what, "type", _STRING, _REQUIRED)
+        if kind not in _TYPE_SIZES:
+            raise self._fail(
+                f"{what}.type {kind!r} is not one of {', '.join(_TYPE_SIZES)}"
+            )
+        normalized = self.get(acc, what, "normalized", _BOOL, False)
+        if normalized and ctype in (5125, 5126):
+            raise self._fail(
+                f"{what}.normalized is true for componentType {ctype} (only 8- and "
+                "16-bit integers are normalised)"
+            )
+        return kind, ctype, normalized
+
+    def accessor(self, index: int, ref: str) -> np.ndarray:
+        """An accessor as a float32/int array (count, components), normalised.
+
+        ``ref`` is the JSON path that refers to it, for messages.
+        """
+        kind, ctype, normalized = self.layout(index, ref)
+        acc = self.item("accessors", index, ref)
+        what = f"accessors[{index}]"
+        dtype: Any = _COMPONENT_DTYPES[ctype]
+        size = _TYPE_SIZES[kind]
+        count = self.get(acc, what, "count", _INDEX, _REQUIRED)
         itemsize = np.dtype(dtype).itemsize
-        if acc.get("bufferView") is None:
+        view = self.get(acc, what, "bufferView", _INDEX, None)
+        if view is None:
+            self.zero_filled += count * size
+            if self.zero_filled > _MAX_ZERO_FILLED:
+                raise self._fail(
+                    f"{what}.count is {count}: accessors without a bufferView are "
+                    f"zero-filled, and this file's need {self.zero_filled} "
+                    f"components, more than the {_MAX_ZERO_FILLED} read"
+                )
             out = np.zeros((count, size), dtype)
         else:
-            data, start, length, stride = self.buffer_view(acc["bufferView"])
-            offset = int(_val(acc, "byteOffset", 0))
+            data, start, length, stride = self.buffer_view(view, f"{what}.bufferView")
+            offset = self.get(acc, what, "byteOffset", _INDEX, 0)
             element = size * itemsize
-            stride = int(stride or element)
+            if stride is None:
+                stride = element
+            elif stride < element or stride % itemsize:
+                raise self._fail(
+                    f"bufferViews[{view}].byteStride {stride} does not fit {what}: "
+                    f"a stride must be at least the {element}-byte element and a "
+                    f"multiple of the {itemsize}-byte component"
+                )
             end = offset + stride * (count - 1) + element if count else offset
             if end > length:
                 raise self._fail(
-                    f"{what} reads bytes [{offset}, {end}) of bufferViews"
-                    f"[{acc['bufferView']}], which has {length}"
+                    f"{what} reads bytes [{offset}, {end}) of bufferViews[{view}], "
+                    f"which has {length} (count {count}, byteOffset {offset}, "
+                    f"stride {stride})"
                 )
             out = np.ndarray(
                 (count, size),
@@ -624,65 +901,80 @@ class _File:
                 offset=start + offset,
                 strides=(stride, itemsize),
             ).copy()
-        sparse = acc.get("sparse")
+        sparse = self.get(acc, what, "sparse", _OBJECT, None)
         if sparse is not None:
-            out = self._apply_sparse(out, sparse, what, size)
-        if acc.get("normalized"):
-            if dtype == np.float32 or dtype == np.uint32:
-                raise self._fail(f"{what}: normalized with componentType {dtype}")
+            self._apply_sparse(out, sparse, f"{what}.sparse")
+        if normalized:
             info = np.iinfo(dtype)
             # glTF 2.0 section 3.11: unsigned c / max, signed max(c / max, -1).
             return np.maximum(out.astype(np.float32) / info.max, -1.0)
         return out
 
-    def _apply_sparse(
-        self, out: np.ndarray, sparse: dict[str, Any], what: str, size: int
+    def _view_array(
+        self, part: dict[str, Any], path: str, dtype: Any, n: int
     ) -> np.ndarray:
-        count = int(sparse.get("count", 0))
-        ind, val = sparse.get("indices") or {}, sparse.get("values") or {}
-        idt = _COMPONENT_DTYPES.get(int(_val(ind, "componentType", 0)))
-        if idt is None or ind.get("bufferView") is None:
-            raise self._fail(f"{what}: sparse indices are malformed")
-        arrays = []
-        for part, dt, comps in ((ind, idt, 1), (val, out.dtype, size)):
-            data, start, length, _ = self.buffer_view(part["bufferView"])
-            off = int(_val(part, "byteOffset", 0))
-            nbytes = count * comps * np.dtype(dt).itemsize
-            if off + nbytes > length:
-                raise self._fail(f"{what}: sparse data past its buffer view")
-            arrays.append(
-                np.frombuffer(data, dt, count * comps, start + off).reshape(
-                    count, comps
-                )
+        """``n`` values of ``dtype`` at a (bufferView, byteOffset) of ``part``."""
+        view = self.get(part, path, "bufferView", _INDEX, _REQUIRED)
+        offset = self.get(part, path, "byteOffset", _INDEX, 0)
+        data, start, length, _ = self.buffer_view(view, f"{path}.bufferView")
+        end = offset + n * np.dtype(dtype).itemsize
+        if end > length:
+            raise self._fail(
+                f"{path} reads bytes [{offset}, {end}) of bufferViews[{view}], which "
+                f"has {length}"
             )
-        idx = arrays[0][:, 0].astype(np.int64)
-        if count and (idx.max() >= out.shape[0]):
-            raise self._fail(f"{what}: sparse index {idx.max()} >= count")
-        out = out.copy()
-        out[idx] = arrays[1]
-        return out
+        return np.frombuffer(data, dtype, n, start + offset)
 
-    def image(self, index: int) -> np.ndarray:
+    def _apply_sparse(self, out: np.ndarray, sparse: dict[str, Any], path: str) -> None:
+        """Substitutes a sparse accessor's values into ``out`` (glTF 2.0 3.6.2.3)."""
+        count = self.get(sparse, path, "count", _INDEX, _REQUIRED)
+        ind = self.get(sparse, path, "indices", _OBJECT, _REQUIRED)
+        val = self.get(sparse, path, "values", _OBJECT, _REQUIRED)
+        ctype = self.get(ind, f"{path}.indices", "componentType", _INDEX, _REQUIRED)
+        if ctype not in _INDEX_COMPONENT_TYPES:
+            raise self._fail(
+                f"{path}.indices.componentType {ctype} is not an unsigned integer "
+                f"type ({', '.join(map(str, _INDEX_COMPONENT_TYPES))})"
+            )
+        idx = self._view_array(
+            ind, f"{path}.indices", _COMPONENT_DTYPES[ctype], count
+        ).astype(np.int64)
+        values = self._view_array(
+            val, f"{path}.values", out.dtype, count * out.shape[1]
+        ).reshape(count, out.shape[1])
+        if count and idx.max() >= len(out):
+            raise self._fail(
+                f"{path}.indices: index {idx.max()} >= the accessor's count {len(out)}"
+            )
+        if np.any(np.diff(idx) <= 0):
+            raise self._fail(f"{path}.indices are not strictly increasing")
+        out[idx] = values
+
+    def image(self, index: int, ref: str) -> np.ndarray:
         """Decoded image as float32 (height, width, 4) in [0, 1], not colour-decoded."""
-        img = self.item("images", index)
+        img = self.item("images", index, ref)
         what = f"images[{index}]"
-        mime = img.get("mimeType")
-        if img.get("bufferView") is not None:
-            data, start, length, _ = self.buffer_view(img["bufferView"])
+        mime = self.get(img, what, "mimeType", _STRING, None)
+        view = self.get(img, what, "bufferView", _INDEX, None)
+        uri = self.get(img, what, "uri", _STRING, None)
+        if view is not None:
+            data, start, length, _ = self.buffer_view(view, f"{what}.bufferView")
             raw = data[start : start + length]
-        elif img.get("uri") is not None:
-            uri = img["uri"]
-            if uri.startswith("data:"):
+        elif uri is not None:
+            if uri[:5].lower() == "data:":
                 mime = uri[5:].split(";")[0].split(",")[0] or mime
             elif mime is None:
                 mime = {
                     ".png": "image/png",
                     ".jpg": "image/jpeg",
                     ".jpeg": "image/jpeg",
-                }.get(Path(uri).suffix.lower())
+                }.get(Path(urllib.parse.unquote(uri)).suffix.lower())
             raw = self._uri_bytes(uri, what)
         else:
             raise self._fail(f"{what} has neither bufferView nor uri")
+        if mime not in ("image/png", "image/jpeg"):
+            raise self._fail(f"{what}: unsupported image type {mime!r}")
+        self._count_texels(raw, mime, what)
         if mime == "image/png":
             # PNG goes through jaxpbr.io.read_image (8 and 16 bits, the project's one
             # PNG reader); it reads files, so an embedded image is written out first.
@@ -693,7 +985,7 @@ class _File:
                     pixels = jio.read_image(file)
                 except ValueError as error:
                     raise self._fail(f"{what}: {error}") from error
-        elif mime == "image/jpeg":
+        else:
             # JPEG: jaxpbr.io.read_image has no JPEG reader; imageio's Pillow plugin
             # decodes 8-bit baseline and progressive JPEG.
             import imageio.v3 as iio
@@ -702,10 +994,10 @@ class _File:
                 pixels = np.asarray(iio.imread(_stdio.BytesIO(raw)), np.float32) / 255.0
             except Exception as error:  # Pillow raises OSError, SyntaxError, ...
                 raise self._fail(f"{what}: cannot decode JPEG ({error})") from error
-        else:
-            raise self._fail(f"{what}: unsupported image type {mime!r}")
         if pixels.ndim == 2:
             pixels = pixels[:, :, None]
+        if pixels.ndim != 3 or not 1 <= pixels.shape[-1] <= 4:
+            raise self._fail(f"{what}: decoded to an array of shape {pixels.shape}")
         channels = pixels.shape[-1]
         if channels in (1, 2):
             grey = np.repeat(pixels[..., :1], 3, axis=-1)
@@ -720,6 +1012,29 @@ class _File:
             h2, w2 = h - h % 2, w - w % 2
             pixels = pixels[:h2, :w2].reshape(h2 // 2, 2, w2 // 2, 2, 4).mean((1, 3))
         return pixels
+
+    def _count_texels(self, raw: bytes, mime: str, what: str) -> None:
+        """Adds an image's declared size to the file's texels, before it is decoded."""
+        if mime == "image/png":
+            # The IHDR chunk comes first: its width and height follow the signature
+            # and the chunk's length and type (PNG specification section 11.2.2).
+            if len(raw) < 24 or not raw.startswith(_PNG_SIGNATURE):
+                raise self._fail(f"{what}: not a PNG file (no signature and header)")
+            width, height = struct.unpack_from(">II", raw, 16)
+        else:
+            from PIL import Image  # imageio's JPEG plugin; reads only the header here
+
+            try:
+                with Image.open(_stdio.BytesIO(raw)) as im:
+                    width, height = im.size
+            except Exception as error:  # Pillow raises OSError, SyntaxError, ...
+                raise self._fail(f"{what}: cannot decode JPEG ({error})") from error
+        self.texels += width * height
+        if self.texels > _MAX_TEXELS:
+            raise self._fail(
+                f"{what} is {width} x {height} texels: the file's images would need "
+                f"{self.texels} texels, more than the {_MAX_TEXELS} read"
+            )
 
 
 # --------------------------------------------------------------------------------------
@@ -738,14 +1053,19 @@ def _quat_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def _local_matrix(node: dict[str, Any]) -> np.ndarray:
-    if node.get("matrix") is not None:
+def _local_matrix(f: _File, node: dict[str, Any], path: str) -> np.ndarray:
+    matrix = f.get(node, path, "matrix", _MAT4, None)
+    if matrix is not None:
         # glTF stores matrices column-major.
-        return np.asarray(node["matrix"], np.float64).reshape(4, 4).T
+        return np.asarray(matrix, np.float64).reshape(4, 4).T
     m = np.eye(4)
-    t = np.asarray(_val(node, "translation", [0.0, 0.0, 0.0]), np.float64)
-    r = np.asarray(_val(node, "rotation", [0.0, 0.0, 0.0, 1.0]), np.float64)
-    s = np.asarray(_val(node, "scale", [1.0, 1.0, 1.0]), np.float64)
+    t = np.asarray(f.get(node, path, "translation", _VEC3, [0.0] * 3))
+    r = np.asarray(f.get(node, path, "rotation", _VEC4, [0.0, 0.0, 0.0, 1.0]))
+    s = np.asarray(f.get(node, path, "scale", _VEC3, [1.0] * 3))
+    if not np.abs(r).max() > 0:
+        raise f._fail(f"{path}.rotation is {r.tolist()}, not a unit quaternion")
+    # Scaled first: the squares of components below 1e-154 would underflow to 0.
+    r = r / np.abs(r).max()
     m[:3, :3] = _quat_matrix(r) * s[None, :]
     m[:3, 3] = t
     return m
@@ -755,97 +1075,133 @@ def _local_matrix(node: dict[str, Any]) -> np.ndarray:
 # Materials
 
 
-def _texture_info(mat: dict[str, Any], path: str) -> dict[str, Any] | None:
-    node: Any = mat
-    first, _, rest = path.partition(".")
+def _texture_info(
+    f: _File, mat: dict[str, Any], path: str, slot: str
+) -> tuple[dict[str, Any], str] | None:
+    """A material's textureInfo object at the dotted ``slot`` path, and its path."""
+    node: dict[str, Any] | None = mat
+    first, _, rest = slot.partition(".")
     if first.startswith("KHR_"):
-        node = (mat.get("extensions") or {}).get(first)
-        path = rest
-    for key in path.split("."):
-        node = None if node is None else node.get(key)
-    return node
+        ext = f.get(mat, path, "extensions", _OBJECT, {})
+        node = f.get(ext, f"{path}.extensions", first, _OBJECT, None)
+        path, slot = f"{path}.extensions.{first}", rest
+    for key in slot.split("."):
+        if node is None:
+            return None
+        node, path = f.get(node, path, key, _OBJECT, None), f"{path}.{key}"
+    return None if node is None else (node, path)
+
+
+def _extension(
+    f: _File, ext: dict[str, Any], path: str, name: str
+) -> tuple[dict[str, Any] | None, str]:
+    """Extension ``name`` of an object at ``path`` (None if absent), and its path."""
+    return f.get(ext, f"{path}.extensions", name, _OBJECT, None), (
+        f"{path}.extensions.{name}"
+    )
 
 
 def _materials(f: _File, report: set[str]) -> tuple[dict[str, np.ndarray], list[str]]:
-    mats = list(f.json.get("materials") or [])
-    names = [str(_val(m, "name", f"material{i}")) for i, m in enumerate(mats)]
-    mats.append({})  # glTF's default material
-    names.append("(default)")
+    count = f.count("materials")
     rows: dict[str, list[Any]] = {k: [] for k in _MATERIAL_DEFAULTS}
+    names = []
     slots = list(TEXTURE_SLOTS)
-    for m in mats:
-        ext = m.get("extensions") or {}
+    for i in range(count + 1):
+        if i < count:
+            m, path = f.item("materials", i), f"materials[{i}]"
+            names.append(f.get(m, path, "name", _STRING, f"material{i}"))
+        else:
+            m, path = {}, "(default material)"  # glTF's default material
+            names.append("(default)")
+        ext = f.get(m, path, "extensions", _OBJECT, {})
         for name in ext:
             if name not in SUPPORTED_EXTENSIONS:
                 report.add(name)
-        pbr = m.get("pbrMetallicRoughness") or {}
+
+        pbr = f.get(m, path, "pbrMetallicRoughness", _OBJECT, None)
+        pp = f"{path}.pbrMetallicRoughness"
         row = dict(_MATERIAL_DEFAULTS)
-        row["base_color_factor"] = _val(pbr, "baseColorFactor", [1.0] * 4)
-        row["metallic_factor"] = _val(pbr, "metallicFactor", 1.0)
-        row["roughness_factor"] = _val(pbr, "roughnessFactor", 1.0)
-        strength = _val(
-            ext.get("KHR_materials_emissive_strength"), "emissiveStrength", 1.0
+        row["base_color_factor"] = f.get(pbr, pp, "baseColorFactor", _VEC4, [1.0] * 4)
+        row["metallic_factor"] = f.get(pbr, pp, "metallicFactor", _NUMBER, 1.0)
+        row["roughness_factor"] = f.get(pbr, pp, "roughnessFactor", _NUMBER, 1.0)
+        es, ep = _extension(f, ext, path, "KHR_materials_emissive_strength")
+        strength = f.get(es, ep, "emissiveStrength", _NON_NEGATIVE, 1.0)
+        emissive = f.get(m, path, "emissiveFactor", _VEC3, [0.0] * 3)
+        row["emissive_factor"] = [c * strength for c in emissive]
+        normal = f.get(m, path, "normalTexture", _OBJECT, None)
+        row["normal_scale"] = f.get(
+            normal, f"{path}.normalTexture", "scale", _NUMBER, 1.0
         )
-        row["emissive_factor"] = [
-            c * strength for c in _val(m, "emissiveFactor", [0.0] * 3)
-        ]
-        row["normal_scale"] = _val(m.get("normalTexture"), "scale", 1.0)
-        row["occlusion_strength"] = _val(m.get("occlusionTexture"), "strength", 1.0)
-        mode = _val(m, "alphaMode", "OPAQUE")
+        occlusion = f.get(m, path, "occlusionTexture", _OBJECT, None)
+        row["occlusion_strength"] = f.get(
+            occlusion, f"{path}.occlusionTexture", "strength", _NUMBER, 1.0
+        )
+        mode = f.get(m, path, "alphaMode", _STRING, "OPAQUE")
         if mode not in ALPHA_MODES:
-            raise f._fail(f"unknown alphaMode {mode!r}; valid: {ALPHA_MODES}")
+            raise f._fail(f"{path}: unknown alphaMode {mode!r}; valid: {ALPHA_MODES}")
         row["alpha_mode"] = ALPHA_MODES.index(mode)
-        row["alpha_cutoff"] = _val(m, "alphaCutoff", 0.5)
-        row["double_sided"] = bool(_val(m, "doubleSided", False))
-        row["ior"] = _val(ext.get("KHR_materials_ior"), "ior", 1.5)
-        spec = ext.get("KHR_materials_specular")
-        row["specular_factor"] = _val(spec, "specularFactor", 1.0)
-        row["specular_color_factor"] = _val(spec, "specularColorFactor", [1.0] * 3)
-        cc = ext.get("KHR_materials_clearcoat")
-        row["clearcoat_factor"] = _val(cc, "clearcoatFactor", 0.0)
-        row["clearcoat_roughness_factor"] = _val(cc, "clearcoatRoughnessFactor", 0.0)
-        sh = ext.get("KHR_materials_sheen")
-        row["sheen_color_factor"] = _val(sh, "sheenColorFactor", [0.0] * 3)
-        row["sheen_roughness_factor"] = _val(sh, "sheenRoughnessFactor", 0.0)
-        an = ext.get("KHR_materials_anisotropy")
-        row["anisotropy_strength"] = _val(an, "anisotropyStrength", 0.0)
-        row["anisotropy_rotation"] = _val(an, "anisotropyRotation", 0.0)
-        sg = ext.get("KHR_materials_pbrSpecularGlossiness")
+        row["alpha_cutoff"] = f.get(m, path, "alphaCutoff", _NON_NEGATIVE, 0.5)
+        row["double_sided"] = f.get(m, path, "doubleSided", _BOOL, False)
+        ior, ip = _extension(f, ext, path, "KHR_materials_ior")
+        row["ior"] = f.get(ior, ip, "ior", _NON_NEGATIVE, 1.5)
+        spec, sp = _extension(f, ext, path, "KHR_materials_specular")
+        row["specular_factor"] = f.get(spec, sp, "specularFactor", _NUMBER, 1.0)
+        row["specular_color_factor"] = f.get(
+            spec, sp, "specularColorFactor", _VEC3, [1.0] * 3
+        )
+        cc, cp = _extension(f, ext, path, "KHR_materials_clearcoat")
+        row["clearcoat_factor"] = f.get(cc, cp, "clearcoatFactor", _NUMBER, 0.0)
+        row["clearcoat_roughness_factor"] = f.get(
+            cc, cp, "clearcoatRoughnessFactor", _NUMBER, 0.0
+        )
+        sh, shp = _extension(f, ext, path, "KHR_materials_sheen")
+        row["sheen_color_factor"] = f.get(sh, shp, "sheenColorFactor", _VEC3, [0.0] * 3)
+        row["sheen_roughness_factor"] = f.get(
+            sh, shp, "sheenRoughnessFactor", _NUMBER, 0.0
+        )
+        an, ap = _extension(f, ext, path, "KHR_materials_anisotropy")
+        row["anisotropy_strength"] = f.get(an, ap, "anisotropyStrength", _NUMBER, 0.0)
+        row["anisotropy_rotation"] = f.get(an, ap, "anisotropyRotation", _NUMBER, 0.0)
+        sg, sgp = _extension(f, ext, path, "KHR_materials_pbrSpecularGlossiness")
         row["specular_glossiness"] = sg is not None
-        row["diffuse_factor"] = _val(sg, "diffuseFactor", [1.0] * 4)
-        row["sg_specular_factor"] = _val(sg, "specularFactor", [1.0] * 3)
-        row["glossiness_factor"] = _val(sg, "glossinessFactor", 1.0)
+        row["diffuse_factor"] = f.get(sg, sgp, "diffuseFactor", _VEC4, [1.0] * 4)
+        row["sg_specular_factor"] = f.get(sg, sgp, "specularFactor", _VEC3, [1.0] * 3)
+        row["glossiness_factor"] = f.get(sg, sgp, "glossinessFactor", _NUMBER, 1.0)
         texture, texcoord, transform = [], [], []
         for slot in slots:
-            info = _texture_info(m, TEXTURE_SLOTS[slot][0])
-            if info is None:
+            found = _texture_info(f, m, path, TEXTURE_SLOTS[slot][0])
+            if found is None:
                 texture.append(-1)
                 texcoord.append(0)
                 transform.append(np.eye(3))
                 continue
-            index = info.get("index")
-            f.item("textures", index)  # checks the index
-            assert isinstance(index, int)
-            for name in info.get("extensions") or {}:
+            info, ipath = found
+            index = f.get(info, ipath, "index", _INDEX, _REQUIRED)
+            f.item("textures", index, f"{ipath}.index")  # checks the index
+            info_ext = f.get(info, ipath, "extensions", _OBJECT, {})
+            for name in info_ext:
                 if name not in SUPPORTED_EXTENSIONS:
                     report.add(name)
-            tt = (info.get("extensions") or {}).get("KHR_texture_transform")
-            coord = int(_val(info, "texCoord", 0))
+            tt = f.get(
+                info_ext, f"{ipath}.extensions", "KHR_texture_transform", _OBJECT, None
+            )
+            tp = f"{ipath}.extensions.KHR_texture_transform"
+            coord = f.get(info, ipath, "texCoord", _TEXCOORD, 0)
             if tt is not None:
-                coord = int(_val(tt, "texCoord", coord))
+                coord = f.get(tt, tp, "texCoord", _TEXCOORD, coord)
                 transform.append(
                     np.asarray(
                         tex.texture_transform_matrix(
-                            offset=tuple(float(x) for x in _val(tt, "offset", [0, 0])),
-                            rotation=float(_val(tt, "rotation", 0.0)),
-                            scale=tuple(float(x) for x in _val(tt, "scale", [1, 1])),
+                            offset=tuple(f.get(tt, tp, "offset", _VEC2, [0.0, 0.0])),
+                            rotation=f.get(tt, tp, "rotation", _NUMBER, 0.0),
+                            scale=tuple(f.get(tt, tp, "scale", _VEC2, [1.0, 1.0])),
                         ),
                         np.float64,
                     )
                 )
             else:
                 transform.append(np.eye(3))
-            texture.append(int(index))
+            texture.append(index)
             texcoord.append(coord)
         row["texture"], row["texcoord"] = texture, texcoord
         row["texture_transform"] = transform
@@ -855,6 +1211,9 @@ def _materials(f: _File, report: set[str]) -> tuple[dict[str, np.ndarray], list[
     for k, v in rows.items():
         a = np.asarray(v)
         if a.dtype == np.float64:
+            # Products (emissive strength times factor) may leave float32's range.
+            if not _finite32(a):
+                raise f._fail(f"a material's {k} is not finite in float32")
             a = a.astype(np.float32)
         elif a.dtype.kind == "i":
             a = a.astype(np.int32)
@@ -873,7 +1232,7 @@ _MATERIAL_DEFAULTS: dict[str, Any] = {
 
 def _triangulate(indices: np.ndarray, mode: int) -> np.ndarray:
     if mode == _TRIANGLES:
-        return indices[: len(indices) // 3 * 3].reshape(-1, 3)
+        return indices.reshape(-1, 3)
     n = len(indices) - 2
     if n <= 0:
         return np.zeros((0, 3), np.int64)
@@ -888,50 +1247,120 @@ def _triangulate(indices: np.ndarray, mode: int) -> np.ndarray:
     return np.stack([np.full(n, indices[0]), indices[k + 1], indices[k + 2]], -1)
 
 
-def _primitive(
-    f: _File, prim: dict[str, Any], mesh_index: int, num_sets: int, ignored: set[str]
-) -> dict[str, np.ndarray] | None:
-    attrs = prim.get("attributes") or {}
-    mode = int(_val(prim, "mode", _TRIANGLES))
-    if mode not in (_TRIANGLES, _TRIANGLE_STRIP, _TRIANGLE_FAN):
-        ignored.add(f"{_MODE_NAMES.get(mode, mode)} primitives (not triangles)")
+def _mesh_primitives(
+    f: _File, mesh_index: int, ref: str | None = None
+) -> list[tuple[str, dict[str, Any]]]:
+    """A mesh's primitives with their JSON paths."""
+    mesh = f.item("meshes", mesh_index, ref)
+    path = f"meshes[{mesh_index}]"
+    f.get(mesh, path, "primitives", _ARRAY, _REQUIRED)
+    return f.objects(mesh, path, "primitives")
+
+
+def _texcoord_set(f: _File, name: str, path: str) -> int | None:
+    """The set of a ``TEXCOORD_n`` attribute name (None for other attributes)."""
+    if not name.startswith("TEXCOORD_"):
         return None
-    if "POSITION" not in attrs or attrs["POSITION"] is None:
-        raise f._fail(f"meshes[{mesh_index}] has a primitive without POSITION")
-    if prim.get("targets"):
+    match = _TEXCOORD_NAME.fullmatch(name)
+    if match is None or int(match.group(1)) >= _MAX_TEXCOORD_SETS:
+        raise f._fail(
+            f"{path}.{name}: texture coordinate sets are TEXCOORD_0 to "
+            f"TEXCOORD_{_MAX_TEXCOORD_SETS - 1}"
+        )
+    return int(match.group(1))
+
+
+# Accessor types of the attributes read (glTF 2.0 section 3.7.2.1).
+_ATTRIBUTE_TYPES = {
+    "POSITION": ("VEC3",),
+    "NORMAL": ("VEC3",),
+    "TANGENT": ("VEC4",),
+    "TEXCOORD": ("VEC2",),
+    "COLOR_0": ("VEC3", "VEC4"),
+}
+
+
+def _primitive(
+    f: _File, prim: dict[str, Any], path: str, num_sets: int, ignored: set[str]
+) -> dict[str, np.ndarray] | None:
+    mode = f.get(prim, path, "mode", _INDEX, _TRIANGLES)
+    if mode > _TRIANGLE_FAN:
+        raise f._fail(f"{path}.mode {mode} is not a glTF primitive mode (0 to 6)")
+    if mode not in (_TRIANGLES, _TRIANGLE_STRIP, _TRIANGLE_FAN):
+        ignored.add(f"{_MODE_NAMES[mode]} primitives (not triangles)")
+        return None
+    attrs = f.get(prim, path, "attributes", _OBJECT, _REQUIRED)
+    apath = f"{path}.attributes"
+    if f.get(prim, path, "targets", _ARRAY, None):
         ignored.add("morph targets")
-    pos = f.accessor(attrs["POSITION"]).astype(np.float64)
-    count = len(pos)
-    if prim.get("indices") is not None:
-        idx = f.accessor(prim["indices"])[:, 0].astype(np.int64)
-        if len(idx) and (idx.max() >= count or idx.min() < 0):
+
+    def attribute(name: str, count: int | None) -> np.ndarray | None:
+        index = f.get(attrs, apath, name, _INDEX, None)
+        if index is None:
+            return None
+        where = f"{apath}.{name}"
+        a = f.accessor(index, where)
+        kind = f.layout(index, where)[0]
+        types = _ATTRIBUTE_TYPES["TEXCOORD" if name.startswith("TEXCOORD") else name]
+        if kind not in types:
             raise f._fail(
-                f"meshes[{mesh_index}]: index {idx.max()} out of range for {count} "
-                "vertices"
+                f"{where} (accessors[{index}]) is {kind}, not {' or '.join(types)}"
+            )
+        if count is not None and len(a) != count:
+            raise f._fail(
+                f"{where} (accessors[{index}]) has {len(a)} elements, POSITION "
+                f"has {count}"
+            )
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise f._fail(
+                f"{where} (accessors[{index}]) has NaN or infinite values "
+                f"(first at element {int(np.argmin(np.isfinite(a).all(-1)))})"
+            )
+        return a
+
+    pos = attribute("POSITION", None)
+    if pos is None:
+        raise f._fail(f"{apath}.POSITION is required")
+    count = len(pos)
+    pos = pos.astype(np.float64)
+    index = f.get(prim, path, "indices", _INDEX, None)
+    if index is not None:
+        where = f"{path}.indices"
+        kind, ctype, normalized = f.layout(index, where)
+        if kind != "SCALAR" or ctype not in _INDEX_COMPONENT_TYPES or normalized:
+            raise f._fail(
+                f"{where} (accessors[{index}]) is {kind} of componentType {ctype}"
+                f"{' normalised' if normalized else ''}; indices are SCALAR unsigned "
+                f"integers ({', '.join(map(str, _INDEX_COMPONENT_TYPES))})"
+            )
+        idx = f.accessor(index, where)[:, 0].astype(np.int64)
+        if len(idx) and idx.max() >= count:
+            raise f._fail(
+                f"{where} (accessors[{index}]) has index {idx.max()} at element "
+                f"{int(np.argmax(idx))}, out of range for the {count} vertices of "
+                "POSITION"
             )
     else:
+        where = f"{apath}.POSITION"
         idx = np.arange(count)
+    if mode == _TRIANGLES and len(idx) % 3:
+        what = "vertices" if index is None else "indices"
+        raise f._fail(f"{where}: {len(idx)} {what}, not a multiple of 3 for TRIANGLES")
     tris = _triangulate(idx, mode)
     out: dict[str, Any] = {"positions": pos, "triangles": tris}
-    out["normals"] = (
-        f.accessor(attrs["NORMAL"]).astype(np.float64)
-        if attrs.get("NORMAL") is not None
-        else None
-    )
-    out["tangents"] = (
-        f.accessor(attrs["TANGENT"]).astype(np.float64)
-        if attrs.get("TANGENT") is not None
-        else None
-    )
+    normals = attribute("NORMAL", count)
+    out["normals"] = None if normals is None else normals.astype(np.float64)
+    tangents = attribute("TANGENT", count)
+    out["tangents"] = None if tangents is None else tangents.astype(np.float64)
     sets = np.zeros((num_sets, count, 2))
     for s in range(num_sets):
-        key = f"TEXCOORD_{s}"
-        if attrs.get(key) is not None:
-            sets[s] = f.accessor(attrs[key])[:, :2]
+        uv = attribute(f"TEXCOORD_{s}", count)
+        if uv is not None:
+            sets[s] = uv
     out["texcoords"] = sets
     colors = np.ones((count, 4))
-    if attrs.get("COLOR_0") is not None:
-        c = f.accessor(attrs["COLOR_0"]).astype(np.float64)
+    c = attribute("COLOR_0", count)
+    if c is not None:
         colors[:, : c.shape[1]] = c
     out["colors"] = colors
     if out["normals"] is None:
@@ -950,6 +1379,60 @@ def _primitive(
     return out
 
 
+def _node_forest(f: _File) -> tuple[list[list[int]], list[int | None]]:
+    """Each node's children and parent, checked to form a forest.
+
+    glTF 2.0 section 3.5.1: the node hierarchy is a set of disjoint trees, so a
+    node is the child of at most one node, listed once, and no node is its own
+    ancestor. Checked for every node in one pass over the children lists (and a
+    walk from the parentless nodes for cycles), so the depth-first walk of the
+    scene visits each node once.
+    """
+    n = f.count("nodes")
+    parent: list[int | None] = [None] * n
+    children: list[list[int]] = []
+    for i in range(n):
+        path = f"nodes[{i}]"
+        kids = f.get(f.item("nodes", i), path, "children", _INDICES, [])
+        for j, c in enumerate(kids):
+            where = f"{path}.children[{j}]"
+            if c >= n:
+                raise f._fail(
+                    f"{where} is {c}: nodes[{c}] does not exist ({n} defined)"
+                )
+            if c == i:
+                raise f._fail(f"{where} is the node itself")
+            if parent[c] is not None:
+                other = "the same node" if parent[c] == i else f"nodes[{parent[c]}]"
+                raise f._fail(
+                    f"{where}: nodes[{c}] is already a child of {other}; the node "
+                    "hierarchy must be a forest (one parent per node)"
+                )
+            parent[c] = i
+        children.append(kids)
+    # With one parent per node, the nodes not reached from the parentless ones are
+    # on (or below) a cycle.
+    reached = [False] * n
+    stack = [i for i in range(n) if parent[i] is None]
+    while stack:
+        i = stack.pop()
+        reached[i] = True
+        stack.extend(children[i])
+    if not all(reached):
+        i = reached.index(False)
+        seen: dict[int, int] = {}  # node -> its position on the path up
+        while i not in seen:
+            seen[i] = len(seen)
+            i = parent[i]  # type: ignore[assignment]
+        # Parent to child, from the lowest index round to it again.
+        cycle = list(seen)[seen[i] :][::-1]
+        first = cycle.index(min(cycle))
+        cycle = cycle[first:] + cycle[:first]
+        names = " -> ".join(f"nodes[{k}]" for k in [*cycle, cycle[0]])
+        raise f._fail(f"the node hierarchy has a cycle: {names}")
+    return children, parent
+
+
 # --------------------------------------------------------------------------------------
 # The loader
 
@@ -963,9 +1446,9 @@ def load_gltf(
 ) -> Scene:
     r"""Loads a ``.gltf`` or ``.glb`` file (glTF 2.0) into a :class:`Scene`.
 
-    The container and JSON are parsed by pygltflib; buffers, accessors and images
-    are decoded and checked here (see the module docstring for what is read and
-    how errors are reported). Node transforms are composed down the hierarchy,
+    The container, the JSON document, buffers, accessors and images are parsed,
+    checked and decoded here (see the module docstring for what is read and how
+    errors are reported). Node transforms are composed down the hierarchy,
     :math:`M_\\text{world} = M_\\text{parent} M_\\text{local}`, with the local matrix
     either ``matrix`` or :math:`T R S`; positions are transformed by
     :math:`M`, normals by :math:`(M^{-1})^T` (then normalised), tangents by
@@ -992,8 +1475,9 @@ def load_gltf(
 
     Raises:
         FileNotFoundError: If ``path`` does not exist.
-        ValueError: For a bad ``path`` extension or option, a broken, truncated or
-            inconsistent file (the message names the part), or unsupported
+        ValueError: For a bad ``path`` extension or option, a broken, truncated,
+            inconsistent or hostile file (the message names the file and the JSON
+            path of what is wrong), a scene with no triangles, or unsupported
             extensions as described.
 
     References:
@@ -1028,10 +1512,12 @@ def load_gltf(
         raise ValueError(f"unsupported must be 'warn' or 'error', got {unsupported!r}")
     if max_texture_size is not None and max_texture_size < 1:
         raise ValueError(f"max_texture_size must be >= 1, got {max_texture_size}")
+    if scene is not None and _as_index(scene) is None:
+        raise ValueError(f"scene must be an integer >= 0 or None, got {scene!r}")
     f = _File(Path(path), max_texture_size=max_texture_size)
     doc = f.json
-    used = tuple(doc.get("extensionsUsed") or ())
-    required = tuple(doc.get("extensionsRequired") or ())
+    used = tuple(f.get(doc, "", "extensionsUsed", _STRINGS, []))
+    required = tuple(f.get(doc, "", "extensionsRequired", _STRINGS, []))
     bad_required = sorted(set(required) - set(SUPPORTED_EXTENSIONS))
     if bad_required:
         raise f._fail(
@@ -1040,80 +1526,138 @@ def load_gltf(
         )
     report = {e for e in used if e not in SUPPORTED_EXTENSIONS}
     ignored: set[str] = set()
-    if doc.get("animations"):
-        ignored.add(f"{len(doc['animations'])} animation(s)")
+    animations = f.get(doc, "", "animations", _ARRAY, [])
+    if animations:
+        ignored.add(f"{len(animations)} animation(s)")
     mat_rows, mat_names = _materials(f, report)
     default_material = len(mat_names) - 1
-    num_sets = 1 + max(
-        [int(c) for c in mat_rows["texcoord"].reshape(-1)]
-        + [
-            int(k.split("_")[1])
-            for m in doc.get("meshes") or []
-            for p in m.get("primitives") or []
-            for k in (p.get("attributes") or {})
-            if k.startswith("TEXCOORD_")
-        ]
-    )
+    mesh_sets = [
+        s
+        for m in range(f.count("meshes"))
+        for p, prim in _mesh_primitives(f, m)
+        for name in f.get(prim, p, "attributes", _OBJECT, {})
+        if (s := _texcoord_set(f, name, f"{p}.attributes")) is not None
+    ]
+    num_sets = 1 + max([int(c) for c in mat_rows["texcoord"].reshape(-1)] + mesh_sets)
 
-    scenes = doc.get("scenes") or []
-    which = scene if scene is not None else _val(doc, "scene", 0)
-    roots = f.item("scenes", which).get("nodes") or [] if scenes else []
+    children, parent = _node_forest(f)
+    num_scenes = f.count("scenes")
+    which = _as_index(scene) if scene is not None else None
+    if which is None:
+        which = f.get(doc, "", "scene", _INDEX, None)
+    if which is None and num_scenes:
+        which = 0
+    roots: list[int] = []
+    spath = ""
+    if which is not None:
+        spath = f"scenes[{which}]"
+        roots = f.get(
+            f.item("scenes", which, "scene" if scene is None else "scene="),
+            spath,
+            "nodes",
+            _INDICES,
+            [],
+        )
+    listed: set[int] = set()
+    for j, root in enumerate(roots):
+        where = f"{spath}.nodes[{j}]"
+        if root >= len(children):
+            raise f._fail(
+                f"{where} is {root}: nodes[{root}] does not exist ({len(children)} "
+                "defined)"
+            )
+        if parent[root] is not None:
+            raise f._fail(
+                f"{where} is nodes[{root}], a child of nodes[{parent[root]}]; a "
+                "scene lists root nodes"
+            )
+        if root in listed:
+            raise f._fail(f"{where}: nodes[{root}] is listed twice")
+        listed.add(root)
 
-    parts: list[dict[str, np.ndarray]] = []
+    # Primitive instances (data, world transform, material, node path), counted
+    # against _MAX_INSTANCES and _MAX_SCENE_ELEMENTS before any is built.
+    instances: list[tuple[dict[str, np.ndarray], np.ndarray, int, str]] = []
+    num_vertices = num_triangles = num_instances = 0
     node_names: list[str] = []
     lights_out: list[dict[str, Any]] = []
     cameras_out: list[tuple[np.ndarray, np.ndarray, bool]] = []
-    light_defs = ((doc.get("extensions") or {}).get("KHR_lights_punctual") or {}).get(
-        "lights"
-    ) or []
-    prim_cache: dict[tuple[int, int], dict[str, np.ndarray] | None] = {}
+    extensions = f.get(doc, "", "extensions", _OBJECT, None)
+    punctual = f.get(extensions, "extensions", "KHR_lights_punctual", _OBJECT, None)
+    light_defs = f.get(punctual, "extensions.KHR_lights_punctual", "lights", _ARRAY, [])
+    prim_cache: dict[str, dict[str, np.ndarray] | None] = {}
 
-    def visit(index: int, parent: np.ndarray, depth: int) -> None:
-        if depth > len(doc.get("nodes") or []):
-            raise f._fail("the node hierarchy has a cycle")
+    # Depth-first, children in order, iteratively (a hierarchy may be deeper than
+    # Python's recursion limit); each node is visited once (_node_forest).
+    stack = [(root, np.eye(4)) for root in reversed(roots)]
+    while stack:
+        index, parent_world = stack.pop()
         node = f.item("nodes", index)
-        for name in node.get("extensions") or {}:
+        path = f"nodes[{index}]"
+        node_ext = f.get(node, path, "extensions", _OBJECT, {})
+        for name in node_ext:
             if name not in SUPPORTED_EXTENSIONS:
                 report.add(name)
-        world = parent @ _local_matrix(node)
-        if node.get("skin") is not None:
+        with np.errstate(all="ignore"):
+            world = parent_world @ _local_matrix(f, node, path)
+        if not _finite32(world):
+            raise f._fail(f"{path}: its world transform is not finite in float32")
+        if f.get(node, path, "skin", _INDEX, None) is not None:
             ignored.add("skins")
-        if node.get("mesh") is not None:
-            mesh_index = node["mesh"]
-            mesh = f.item("meshes", mesh_index)
-            for k, prim in enumerate(mesh.get("primitives") or []):
-                key = (mesh_index, k)
-                if key not in prim_cache:
-                    prim_cache[key] = _primitive(f, prim, mesh_index, num_sets, ignored)
-                data = prim_cache[key]
+        mesh_index = f.get(node, path, "mesh", _INDEX, None)
+        if mesh_index is not None:
+            for ppath, prim in _mesh_primitives(f, mesh_index, f"{path}.mesh"):
+                num_instances += 1
+                if num_instances > _MAX_INSTANCES:
+                    raise f._fail(
+                        f"{path} instances {ppath}: the scene would have more than "
+                        f"the {_MAX_INSTANCES} primitive instances read"
+                    )
+                if ppath not in prim_cache:
+                    prim_cache[ppath] = _primitive(f, prim, ppath, num_sets, ignored)
+                data = prim_cache[ppath]
                 if data is None:
                     continue
-                mat = prim.get("material")
-                if mat == default_material:
-                    raise f._fail(f"meshes[{mesh_index}] uses material {mat}: none")
-                mat = default_material if mat is None else mat
-                if not isinstance(mat, int) or not 0 <= mat <= default_material:
-                    raise f._fail(f"meshes[{mesh_index}] uses material {mat}: none")
-                parts.append(_instance(data, world, mat, mat_rows, num_sets))
-                node_names.append(str(_val(node, "name", f"node{index}")))
-        cam = node.get("camera")
+                mat = f.get(prim, ppath, "material", _INDEX, None)
+                if mat is None:
+                    mat = default_material
+                elif mat >= default_material:
+                    raise f._fail(
+                        f"{ppath}.material is {mat}: materials[{mat}] does not "
+                        f"exist ({default_material} defined)"
+                    )
+                num_vertices += len(data["positions"])
+                num_triangles += len(data["triangles"])
+                if max(num_vertices, num_triangles) > _MAX_SCENE_ELEMENTS:
+                    raise f._fail(
+                        f"{path} instances {ppath}: the scene would have "
+                        f"{num_vertices} vertices and {num_triangles} triangles, "
+                        f"more than the {_MAX_SCENE_ELEMENTS} read"
+                    )
+                instances.append((data, world, mat, path))
+                node_names.append(f.get(node, path, "name", _STRING, f"node{index}"))
+        cam = f.get(node, path, "camera", _INDEX, None)
         if cam is not None:
-            cameras_out.append(_camera(f.item("cameras", cam), world))
-        light = ((node.get("extensions") or {}).get("KHR_lights_punctual") or {}).get(
-            "light"
+            cameras_out.append(_camera(f, cam, world, f"{path}.camera"))
+        lp = f"{path}.extensions.KHR_lights_punctual"
+        light = f.get(
+            f.get(node_ext, f"{path}.extensions", "KHR_lights_punctual", _OBJECT, None),
+            lp,
+            "light",
+            _INDEX,
+            None,
         )
         if light is not None:
-            if not isinstance(light, int) or not 0 <= light < len(light_defs):
-                raise f._fail(f"nodes[{index}] uses KHR_lights_punctual light {light}")
+            if light >= len(light_defs):
+                raise f._fail(
+                    f"{lp}.light is {light}: KHR_lights_punctual lights[{light}] does "
+                    f"not exist ({len(light_defs)} defined)"
+                )
             problem = _light_problem(light_defs[light])
             if problem:
                 raise f._fail(f"KHR_lights_punctual lights[{light}]: {problem}")
             lights_out.append(_light(light_defs[light], world))
-        for child in node.get("children") or []:
-            visit(child, world, depth + 1)
-
-    for root in roots:
-        visit(root, np.eye(4), 0)
+        stack.extend((child, world) for child in reversed(children[index]))
 
     if report:
         names = ", ".join(sorted(report))
@@ -1130,7 +1674,16 @@ def load_gltf(
             UserWarning,
             stacklevel=2,
         )
+    if num_triangles == 0:
+        raise f._fail(
+            f"no triangles to render: scene {which} instances no triangle mesh "
+            "primitive with triangles"
+        )
 
+    parts = [
+        _instance(f, data, world, mat, mat_rows, num_sets, node_path)
+        for data, world, mat, node_path in instances
+    ]
     geometry = _merge(parts, mat_rows["double_sided"], num_sets)
     images, lookups = _textures(f, mat_rows)
     blend = tuple(
@@ -1165,28 +1718,45 @@ def load_gltf(
 
 
 def _instance(
+    f: _File,
     data: dict[str, np.ndarray],
     world: np.ndarray,
     material: int,
     mat_rows: dict[str, np.ndarray],
     num_sets: int,
+    path: str,
 ) -> dict[str, np.ndarray]:
     """One primitive placed in the world: transformed attributes and triangles."""
     slot = list(TEXTURE_SLOTS).index("normal")
     coord = min(int(mat_rows["texcoord"][material, slot]), num_sets - 1)
     m3 = world[:3, :3]
     det = float(np.linalg.det(m3))
-    normal_matrix = np.linalg.inv(m3).T if det != 0 else m3
-    pos = data["positions"] @ m3.T + world[:3, 3]
-    nrm = data["normals"] @ normal_matrix.T
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
+    # Normals transform by the inverse transpose, here |det M| (M^-1)^T: the
+    # cofactor matrix (columns b x c, c x a, a x b of M's columns a, b, c) times
+    # the sign of det M. The same direction once normalised, but without a
+    # division, so a nearly singular M gives no infinities, and a singular one
+    # still maps normals onto the plane it flattens a mesh into.
+    a, b, c = m3.T
+    normal_matrix = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], -1)
+    normal_matrix *= -1.0 if det < 0 else 1.0
+    with np.errstate(all="ignore"):
+        pos = data["positions"] @ m3.T + world[:3, 3]
+        nrm = data["normals"] @ normal_matrix.T
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
+    if not _finite32(pos):
+        raise f._fail(f"{path}: world-space positions are not finite in float32")
+    if not np.isfinite(nrm).all():
+        raise f._fail(f"{path}: world-space normals are not finite")
     tangents = data["tangents"]
     if tangents is None:
         # Generated later, for the whole soup at once, in world space.
         tan4 = np.full((len(pos), 4), np.nan)
     else:
-        tan = tangents[:, :3] @ m3.T
-        tan /= np.maximum(np.linalg.norm(tan, axis=-1, keepdims=True), 1e-300)
+        with np.errstate(all="ignore"):
+            tan = tangents[:, :3] @ m3.T
+            tan /= np.maximum(np.linalg.norm(tan, axis=-1, keepdims=True), 1e-300)
+        if not np.isfinite(tan).all():
+            raise f._fail(f"{path}: world-space tangents are not finite")
         w = np.where(tangents[:, 3] < 0, -1.0, 1.0) * (1.0 if det >= 0 else -1.0)
         tan4 = np.concatenate([tan, w[:, None]], -1)
     tris = data["triangles"]
@@ -1219,18 +1789,6 @@ def _merge(
     parts: list[dict[str, np.ndarray]], double_sided: np.ndarray, num_sets: int
 ) -> dict[str, Any]:
     """Concatenates instances; single-sided triangles first, then double-sided."""
-    if not parts:
-        empty = np.zeros((0, 3))
-        return {
-            "positions": empty,
-            "normals": empty,
-            "tangents": np.zeros((0, 4)),
-            "texcoords": np.zeros((num_sets, 0, 2)),
-            "colors": np.zeros((0, 4)),
-            "triangles": np.zeros((0, 3), np.int32),
-            "triangle_material": np.zeros((0,), np.int32),
-            "num_single_sided": 0,
-        }
     offsets = np.cumsum([0] + [len(p["positions"]) for p in parts[:-1]])
     tris = np.concatenate(
         [p["triangles"] + o for p, o in zip(parts, offsets, strict=False)]
@@ -1294,30 +1852,27 @@ def _textures(
         found = []
         for t, c in pairs:
             texture = f.item("textures", t)
-            source = texture.get("source")
+            tpath = f"textures[{t}]"
+            source = f.get(texture, tpath, "source", _INDEX, None)
             if source is None:
-                raise f._fail(f"textures[{t}] has no source image")
-            key = (int(source), encoding)
+                raise f._fail(f"{tpath} has no source image")
+            key = (source, encoding)
             if key not in chain_of:
-                pixels = f.image(int(source))
+                pixels = f.image(source, f"{tpath}.source")
                 chain_of[key] = len(chains)
                 chains.append(_build_mips(pixels, semantic=_DECODE_SEMANTIC[encoding]))
+            index = f.get(texture, tpath, "sampler", _INDEX, None)
             sampler = (
-                f.item("samplers", texture["sampler"])
-                if texture.get("sampler") is not None
-                else {}
+                {} if index is None else f.item("samplers", index, f"{tpath}.sampler")
             )
+            spath = f"samplers[{index}]"
             wrap = (
-                _WRAPS.get(_val(sampler, "wrapS", 10497)),
-                _WRAPS.get(_val(sampler, "wrapT", 10497)),
+                _sampler_mode(f, sampler, spath, "wrapS", _WRAPS, 10497),
+                _sampler_mode(f, sampler, spath, "wrapT", _WRAPS, 10497),
             )
-            if None in wrap:
-                raise f._fail(f"samplers of textures[{t}]: unknown wrap mode")
-            mag = _MAG_FILTERS.get(_val(sampler, "magFilter", 9729))
+            mag = _sampler_mode(f, sampler, spath, "magFilter", _MAG_FILTERS, 9729)
             # An undefined minFilter is implementation-defined: trilinear here.
-            minf = _MIN_FILTERS.get(_val(sampler, "minFilter", 9987))
-            if mag is None or minf is None:
-                raise f._fail(f"samplers of textures[{t}]: unknown filter")
+            minf = _sampler_mode(f, sampler, spath, "minFilter", _MIN_FILTERS, 9987)
             found.append(
                 TextureLookup(
                     texture=t,
@@ -1334,9 +1889,31 @@ def _textures(
     return tuple(chains), tuple(lookups)
 
 
+def _sampler_mode(
+    f: _File,
+    sampler: dict[str, Any],
+    path: str,
+    key: str,
+    table: dict[int, Any],
+    default: int,
+) -> Any:
+    """A sampler's wrap mode or filter, looked up in ``table``."""
+    value = f.get(sampler, path, key, _INDEX, default)
+    if value not in table:
+        raise f._fail(
+            f"{path}.{key} {value} is not one of {', '.join(map(str, table))}"
+        )
+    return table[value]
+
+
 def _camera(
-    cam: dict[str, Any], world: np.ndarray
+    f: _File, index: int, world: np.ndarray, ref: str
 ) -> tuple[np.ndarray, np.ndarray, bool]:
+    cam = f.item("cameras", index, ref)
+    path = f"cameras[{index}]"
+    kind = f.get(cam, path, "type", _STRING, "perspective")
+    if kind not in ("perspective", "orthographic"):
+        raise f._fail(f"{path}.type {kind!r} is not 'perspective' or 'orthographic'")
     # The view matrix is the inverse of the node's rigid transform (glTF: camera
     # nodes should have no scale; it is removed by normalising the axes).
     rot = world[:3, :3] / np.maximum(np.linalg.norm(world[:3, :3], axis=0), 1e-300)
@@ -1344,24 +1921,32 @@ def _camera(
     view[:3, :3] = rot.T
     view[:3, 3] = -rot.T @ world[:3, 3]
     proj = np.zeros((4, 4))
-    if cam.get("type") == "orthographic":
-        o = cam.get("orthographic") or {}
-        xm, ym = float(_val(o, "xmag", 1.0)), float(_val(o, "ymag", 1.0))
-        n, fa = float(_val(o, "znear", 0.0)), float(_val(o, "zfar", 1.0))
+    p = f.get(cam, path, kind, _OBJECT, {})
+    pp = f"{path}.{kind}"
+    if kind == "orthographic":
+        xm = f.get(p, pp, "xmag", _NONZERO, 1.0)
+        ym = f.get(p, pp, "ymag", _NONZERO, 1.0)
+        n = f.get(p, pp, "znear", _NON_NEGATIVE, 0.0)
+        fa = f.get(p, pp, "zfar", _POSITIVE, 1.0)
+        if not fa > n:
+            raise f._fail(f"{pp}.zfar {fa} must be greater than znear {n}")
         proj[0, 0], proj[1, 1] = 1.0 / xm, 1.0 / ym
         proj[2, 2], proj[2, 3] = 2.0 / (n - fa), (fa + n) / (n - fa)
         proj[3, 3] = 1.0
-        return view, proj, False
-    p = cam.get("perspective") or {}
-    yfov = float(_val(p, "yfov", math.pi / 4))
-    aspect = float(_val(p, "aspectRatio", 1.0))
-    n = float(_val(p, "znear", 0.01))
-    fa = float(_val(p, "zfar", n * _INFINITE_FAR_OVER_NEAR))
-    c = 1.0 / math.tan(0.5 * yfov)
-    proj[0, 0], proj[1, 1] = c / aspect, c
-    proj[2, 2], proj[2, 3] = (fa + n) / (n - fa), 2.0 * fa * n / (n - fa)
-    proj[3, 2] = -1.0
-    return view, proj, True
+    else:
+        yfov = f.get(p, pp, "yfov", _YFOV, math.pi / 4)
+        aspect = f.get(p, pp, "aspectRatio", _POSITIVE, 1.0)
+        n = f.get(p, pp, "znear", _POSITIVE, 0.01)
+        fa = f.get(p, pp, "zfar", _POSITIVE, n * _INFINITE_FAR_OVER_NEAR)
+        if not fa > n:
+            raise f._fail(f"{pp}.zfar {fa} must be greater than znear {n}")
+        c = 1.0 / math.tan(0.5 * yfov)
+        proj[0, 0], proj[1, 1] = c / aspect, c
+        proj[2, 2], proj[2, 3] = (fa + n) / (n - fa), 2.0 * fa * n / (n - fa)
+        proj[3, 2] = -1.0
+    if not (_finite32(view) and _finite32(proj)):
+        raise f._fail(f"{path}: its view or projection matrix is not finite in float32")
+    return view, proj, kind == "perspective"
 
 
 def _light_problem(light: Any) -> str | None:
@@ -1371,17 +1956,18 @@ def _light_problem(light: Any) -> str | None:
     if light.get("type") not in LIGHT_TYPES:
         return f"unknown light type {light.get('type')!r}"
 
-    def number(d: dict[str, Any], key: str, default: float) -> float | None:
-        v = _val(d, key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            return None
-        return float(v)
+    def number(d: Any, key: str, default: float) -> float | None:
+        if not isinstance(d, dict) or d.get(key) is None:
+            return default
+        return _as_number(d[key])
 
-    color = _val(light, "color", [1.0, 1.0, 1.0])
+    color = light.get("color")
+    if color is None:
+        color = [1.0, 1.0, 1.0]
     if (
         not isinstance(color, list)
         or len(color) != 3
-        or not all(isinstance(c, (int, float)) and 0 <= c <= 1 for c in color)
+        or not all((c := _as_number(x)) is not None and 0 <= c <= 1 for x in color)
     ):
         return f"color must be 3 numbers in [0, 1], got {color!r}"
     intensity = number(light, "intensity", 1.0)
@@ -1391,7 +1977,10 @@ def _light_problem(light: Any) -> str | None:
     if rng is None or not rng > 0:
         return f"range must be a number > 0 when given, got {light.get('range')!r}"
     if light["type"] == "spot":
-        spot = light.get("spot") or {}
+        spot = light.get("spot")
+        if spot is not None and not isinstance(spot, dict):
+            return f"spot must be an object, got {_show(spot)}"
+        spot = spot or {}
         inner = number(spot, "innerConeAngle", 0.0)
         outer = number(spot, "outerConeAngle", math.pi / 4)
         if inner is None or outer is None or not 0 <= inner < outer <= math.pi / 2:
@@ -1404,20 +1993,23 @@ def _light_problem(light: Any) -> str | None:
 
 
 def _light(light: dict[str, Any], world: np.ndarray) -> dict[str, Any]:
-    kind = light.get("type")
-    if kind not in LIGHT_TYPES:
-        raise ValueError(f"KHR_lights_punctual: unknown light type {kind!r}")
+    """A light placed in the world; ``light`` is valid (:func:`_light_problem`)."""
+
+    def value(d: dict[str, Any] | None, key: str, default: Any) -> Any:
+        v = None if d is None else d.get(key)
+        return default if v is None else v
+
     d = -world[:3, 2]
-    spot = light.get("spot") or {}
+    spot = light.get("spot")
     return {
-        "kind": LIGHT_TYPES.index(kind),
-        "color": _val(light, "color", [1.0, 1.0, 1.0]),
-        "intensity": _val(light, "intensity", 1.0),
-        "range": _val(light, "range", math.inf),
+        "kind": LIGHT_TYPES.index(light["type"]),
+        "color": value(light, "color", [1.0, 1.0, 1.0]),
+        "intensity": value(light, "intensity", 1.0),
+        "range": value(light, "range", math.inf),
         "position": world[:3, 3],
         "direction": d / max(float(np.linalg.norm(d)), 1e-300),
-        "inner_cone_angle": _val(spot, "innerConeAngle", 0.0),
-        "outer_cone_angle": _val(spot, "outerConeAngle", math.pi / 4),
+        "inner_cone_angle": value(spot, "innerConeAngle", 0.0),
+        "outer_cone_angle": value(spot, "outerConeAngle", math.pi / 4),
     }
 
 
