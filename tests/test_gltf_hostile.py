@@ -6,30 +6,40 @@ and the JSON path of what is wrong; it reads only ``data:`` URIs and files insid
 the asset's folder; its time and memory are bounded by the file's size and a few
 documented limits. Each test below builds one broken file from a small valid one
 (the textured quad of ``tests/_gltf_scenes.py``, the one-triangle document of
-``tests/test_gltf.py``) and checks the message.
+``tests/test_gltf.py``) and checks the message. The hypothesis tests at the end
+mutate the package's demo scene (JSON values and indices, GLB bytes) and the quad's
+URIs at random and check only the guarantee; ``JAXPBR_FUZZ_EXAMPLES`` sets their
+number of examples (default 40 each), and under ``CI`` they are derandomised
+(``tests/conftest.py``).
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import os
 import re
 import struct
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import hypothesis
+import hypothesis.strategies as st
 import numpy as np
 import pytest
 from _gltf_scenes import write_textured_quad
 from test_gltf import _triangle_doc, _write_gltf
 
-from jaxpbr.gltf import load_gltf
+from jaxpbr.cli import DEMO_SCENE
+from jaxpbr.gltf import Scene, load_gltf
 
-# Any one load, broken or not, finishes within this (a small asset loads in well
-# under a second once its programs are compiled, a few seconds before).
+# Any one load, broken or not, finishes within this (the demo scene, the largest
+# file here, loads in about 0.4 s once its programs are compiled, 3 s before).
 LOAD_SECONDS = 10.0
+FUZZ_EXAMPLES = int(os.environ.get("JAXPBR_FUZZ_EXAMPLES", "40"))
 
 
 def _refused(path: Path, pattern: str) -> str:
@@ -59,6 +69,27 @@ def _write(folder: Path, doc: Any, name: str = "asset.gltf") -> Path:
     path = folder / name
     path.write_text(json.dumps(doc))
     return path
+
+
+def _glb_parts(path: Path) -> tuple[dict[str, Any], bytes]:
+    """The JSON document and BIN chunk of a GLB file."""
+    data = path.read_bytes()
+    (n,) = struct.unpack_from("<I", data, 12)
+    (m,) = struct.unpack_from("<I", data, 20 + n)
+    return json.loads(data[20 : 20 + n]), data[28 + n : 28 + n + m]
+
+
+def _glb(doc: Any, blob: bytes) -> bytes:
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    blob += b"\0" * (-len(blob) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js
+    body += struct.pack("<II", len(blob), 0x004E4942) + blob
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+DEMO_DOC, DEMO_BIN = _glb_parts(Path(str(DEMO_SCENE)))
+DEMO_GLB = _glb(DEMO_DOC, DEMO_BIN)
 
 
 # --------------------------------------------------------------------------------------
@@ -651,3 +682,171 @@ def test_attributes_must_match_their_primitive(tmp_path: Path) -> None:
         _write_gltf(tmp_path, doc, data),
         r"attributes\.TEXCOORD_0 \(accessors\[1\]\) has 2 elements, POSITION has 3",
     )
+
+
+# --------------------------------------------------------------------------------------
+# Fuzzing: anything loads or raises ValueError / FileNotFoundError, quickly
+
+
+def _load_or_refuse(path: Path) -> None:
+    start = time.perf_counter()
+    try:
+        # The warning of content not applied (a mutated mode, a skin) is the only
+        # one expected: any other, a NumPy overflow say, is still an error.
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", r".*: not applied: ", UserWarning)
+            scene = load_gltf(path, unsupported="error")
+    except (ValueError, FileNotFoundError) as error:
+        assert str(path) in str(error), error
+    else:
+        assert isinstance(scene, Scene) and scene.triangles.shape[0] > 0
+        assert np.isfinite(np.asarray(scene.positions)).all()
+    assert time.perf_counter() - start < LOAD_SECONDS
+
+
+def _json_paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """Every path into a JSON document, containers included, except the root."""
+    out = []
+    items = (
+        node.items()
+        if isinstance(node, dict)
+        else enumerate(node)
+        if isinstance(node, list)
+        else ()
+    )
+    for key, value in items:
+        out.append((*prefix, key))
+        out.extend(_json_paths(value, (*prefix, key)))
+    return out
+
+
+DEMO_PATHS = _json_paths(DEMO_DOC)
+HOSTILE_VALUES = st.sampled_from(
+    [
+        -1,
+        0,
+        1,
+        2,
+        3,
+        2**31,
+        10**12,
+        1e39,
+        1e-39,
+        -0.5,
+        float("nan"),
+        "x",
+        "",
+        True,
+        None,
+        [],
+        {},
+        [0],
+        [1, 2],
+        [0, 0, 0, 0],
+        {"a": 1},
+        "../x.bin",
+        "/etc/hostname",
+    ]
+)
+# A replacement value, a small integer (indices, counts, offsets) or a deletion.
+MUTATION = st.tuples(
+    st.sampled_from(DEMO_PATHS),
+    st.one_of(HOSTILE_VALUES, st.integers(-2, 64), st.just("<delete>")),
+)
+
+
+def _mutate(doc: Any, path: tuple[Any, ...], value: Any) -> None:
+    node = doc
+    for key in path[:-1]:
+        if isinstance(node, dict) and key in node:
+            node = node[key]
+        elif isinstance(node, list) and isinstance(key, int) and key < len(node):
+            node = node[key]
+        else:
+            return  # an earlier mutation removed it
+    key = path[-1]
+    if isinstance(node, dict) and key in node:
+        if value == "<delete>":
+            del node[key]
+        else:
+            node[key] = value
+    elif isinstance(node, list) and isinstance(key, int) and key < len(node):
+        node[key] = None if value == "<delete>" else value
+
+
+@pytest.fixture(scope="module")
+def fuzz_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("fuzz")
+
+
+@hypothesis.settings(max_examples=FUZZ_EXAMPLES)
+@hypothesis.given(mutations=st.lists(MUTATION, min_size=1, max_size=3))
+def test_fuzz_demo_scene_json(
+    fuzz_dir: Path, mutations: list[tuple[tuple[Any, ...], Any]]
+) -> None:
+    doc = json.loads(json.dumps(DEMO_DOC))
+    for path, value in mutations:
+        _mutate(doc, path, value)
+    path = fuzz_dir / "json.glb"
+    # NaN is written as the non-JSON token NaN, which the loader refuses.
+    path.write_bytes(_glb(doc, DEMO_BIN))
+    _load_or_refuse(path)
+
+
+@hypothesis.settings(max_examples=FUZZ_EXAMPLES)
+@hypothesis.given(
+    cut=st.one_of(st.none(), st.integers(0, len(DEMO_GLB))),
+    flips=st.lists(
+        st.tuples(st.integers(0, len(DEMO_GLB) - 1), st.integers(1, 255)), max_size=8
+    ),
+)
+def test_fuzz_demo_scene_bytes(
+    fuzz_dir: Path, cut: int | None, flips: list[tuple[int, int]]
+) -> None:
+    data = bytearray(DEMO_GLB)
+    for at, mask in flips:
+        data[at] ^= mask
+    path = fuzz_dir / "bytes.glb"
+    path.write_bytes(bytes(data[:cut]))
+    _load_or_refuse(path)
+
+
+URI_PARTS = st.sampled_from(
+    [
+        "..",
+        ".",
+        "/",
+        "%2E",
+        "%2F",
+        "%00",
+        "a.png",
+        "quad.bin",
+        "file:",
+        "data:",
+        "~",
+        "http://h/",
+        "C:",
+        "\\",
+        "sub",
+        "%",
+        "?",
+        "#",
+        "//",
+        ";base64,",
+        "AAAA",
+    ]
+)
+
+
+@hypothesis.settings(max_examples=FUZZ_EXAMPLES)
+@hypothesis.given(
+    target=st.sampled_from(["buffers", "images"]),
+    parts=st.lists(st.one_of(URI_PARTS, st.text(max_size=4)), max_size=6),
+)
+def test_fuzz_uris(fuzz_dir: Path, target: str, parts: list[str]) -> None:
+    folder = fuzz_dir / "uris" / "asset"
+    doc = _quad(folder)
+    for name in ("quad.bin", "a.png"):  # valid files one folder up, to be refused
+        (folder.parent / name).write_bytes((folder / name).read_bytes())
+    doc[target][0]["uri"] = "".join(parts)
+    _load_or_refuse(_write(folder, doc))
