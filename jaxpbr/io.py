@@ -27,7 +27,13 @@ Which library handles which format, and why:
 - Radiance ``.hdr`` read: OpenCV (``cv2.imread`` with ``IMREAD_UNCHANGED``, which
   returns float32); imageio has no Radiance reader of its own. The header is also
   parsed here, so that a file whose pixels do not match its declared size is an
-  error.
+  error, and so that a declared size is refused before OpenCV allocates it when the
+  file is smaller than the fewest bytes any scanlines of that size take in a file
+  OpenCV reads: ``4 + 8 * ceil(width / 127)`` bytes a row for widths 8 to 32767
+  (run-length encoded: a 4-byte marker, then per channel runs of at most 127 equal
+  bytes at 2 bytes each, the whole row of one colour), ``4 * width`` for other
+  widths (flat). A real file is never smaller (a flat-colour map is exactly that
+  size); a hostile header claiming 100000 x 200000 pixels in a few bytes is refused.
 - Radiance ``.hdr`` write: a small NumPy RGBE encoder in this module (Ward 1991),
   because OpenCV's truncates mantissas: it measured a relative error of 0.0059 of
   the largest channel, against at most ``1 / 255.5`` (about ``2**-8``) when
@@ -89,7 +95,12 @@ _HALF_MAX = 65504.0
 _HDR_MAX_HEADER_BYTES = 65536
 # The only scan order OpenCV reads (and the one all Radiance writers use): rows top
 # to bottom, each left to right.
-_HDR_RESOLUTION = re.compile(rb"-Y (\d+) \+X (\d+)\n")
+_HDR_RESOLUTION = re.compile(rb"-Y (\d{1,9}) \+X (\d{1,9})\n")
+# Scanlines OpenCV's RGBE reader (Walter's rgbe.c) run-length decodes: widths 8 to
+# 32767, each channel in runs of at most 127 equal bytes (a count byte 128 + n, then
+# the byte); other widths are flat, 4 bytes per pixel.
+_HDR_RLE_WIDTHS = (8, 0x7FFF)
+_HDR_RLE_MAX_RUN = 127
 # RGBE's exponent byte is e + 128 for a pixel whose largest channel m has
 # 2**(e-1) <= m < 2**e; byte 0 is reserved for black, so e is in [-127, 127].
 _RGBE_EXPONENT_BIAS = 128
@@ -459,7 +470,22 @@ def _radiance_size(path: Path) -> tuple[int, int]:
             "Radiance",
             "no '-Y height +X width' resolution line (other scan orders are not read)",
         )
-    return int(match.group(1)), int(match.group(2))
+    height, width = int(match.group(1)), int(match.group(2))
+    # The fewest bytes scanlines of this size take (module docstring): checked here,
+    # as OpenCV allocates the declared image (12 bytes a pixel) before reading it.
+    if _HDR_RLE_WIDTHS[0] <= width <= _HDR_RLE_WIDTHS[1]:
+        row = 4 + 4 * 2 * -(-width // _HDR_RLE_MAX_RUN)
+    else:
+        row = 4 * width
+    available = path.stat().st_size - match.end()
+    if available < height * row:
+        raise _corrupt(
+            path,
+            "Radiance",
+            f"header declares {width} x {height} pixels, whose scanlines take at least "
+            f"{height * row} bytes; the file has {available} after its header",
+        )
+    return height, width
 
 
 # --------------------------------------------------------------------------------------

@@ -377,6 +377,76 @@ def test_hdr_xyze_is_refused(tmp_path: Path) -> None:
         jio.read_image(path)
 
 
+_RADIANCE_HEADER = b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y %d +X %d\n"
+
+
+def _flat_rle_hdr(height: int, width: int, rgbe: tuple[int, ...]) -> bytes:
+    """A run-length encoded Radiance file of one colour: the smallest of its size.
+
+    Each scanline is the marker (2, 2, width >> 8, width & 255), then per channel
+    runs of 127 equal bytes (count byte 128 + 127) and one shorter run.
+    """
+    runs = [127] * (width // 127) + ([width % 127] if width % 127 else [])
+    row = bytes([2, 2, width >> 8, width & 255])
+    for value in rgbe:
+        row += b"".join(bytes([128 + n, value]) for n in runs)
+    return _RADIANCE_HEADER % (height, width) + row * height
+
+
+@pytest.mark.parametrize("width", [8, 127, 1024, 1000])
+def test_hdr_smallest_encoding_of_a_size_loads(tmp_path: Path, width: int) -> None:
+    # At exactly the fewest bytes its size takes, 4 + 8 ceil(width / 127) a row, a
+    # file loads; one byte fewer is refused from its header, before decoding.
+    # (RGBE 128, 64, 32 with exponent byte 129 is 1, 0.5, 0.25: c 2**(129 - 136).)
+    data = _flat_rle_hdr(3, width, (128, 64, 32, 129))
+    assert len(data) - len(_RADIANCE_HEADER % (3, width)) == 3 * (
+        4 + 8 * -(-width // 127)
+    )
+    path = tmp_path / "flat.hdr"
+    path.write_bytes(data)
+    image = jio.read_image(path)
+    assert image.shape == (3, width, 3)
+    np.testing.assert_array_equal(
+        image, np.broadcast_to([1.0, 0.5, 0.25], (3, width, 3))
+    )
+    path.write_bytes(data[:-1])
+    with pytest.raises(ValueError, match="whose scanlines take at least") as info:
+        jio.read_image(path)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("height", "width"), [(100_000, 200_000), (200_000, 100_000), (1, 10**9 - 1)]
+)
+def test_hdr_declared_size_beyond_the_file_is_refused(
+    tmp_path: Path, height: int, width: int
+) -> None:
+    # OpenCV would allocate the declared image (12 bytes a pixel, 240 GB here)
+    # before reading it; the header check refuses it from the file's size.
+    path = tmp_path / "huge.hdr"
+    path.write_bytes(_RADIANCE_HEADER % (height, width) + b"\x02\x02\x01\x00" * 64)
+    with pytest.raises(ValueError, match=f"declares {width} x {height} pixels") as info:
+        jio.read_image(path)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.shared_data
+def test_real_hdr_maps_are_within_the_header_bound() -> None:
+    # The shared maps are all run-length encoded; the synthetic spot1Lux map, black
+    # but for a spot, sits exactly on the bound (measured: 38912 bytes of scanlines
+    # for 512 rows of 1024 pixels, 76 bytes a row), so the bound is tight.
+    if not HDR_MAPS:
+        pytest.skip(NO_HDR_MAPS)
+    for path in HDR_MAPS:
+        data = path.read_bytes()
+        end = data.index(b"\n\n") + 2
+        line_end = data.index(b"\n", end) + 1
+        height, width = (int(x) for x in data[end:line_end].split()[1::2])
+        rows = len(data) - line_end
+        assert rows >= height * (4 + 8 * -(-width // 127)), path
+        assert jio.read_image(path).shape == (height, width, 3), path
+
+
 def test_channel_count_mismatch(tmp_path: Path) -> None:
     path = jio.write_png(tmp_path / "rgb.png", RGB_IMAGE)
     with pytest.raises(ValueError, match=r"expected 4 channel.*found 3") as info:
