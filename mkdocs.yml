@@ -24,6 +24,7 @@ nav:
   - Inverse rendering: inverse.md
   - Compilation cache: compilation_cache.md
   - Compile time: compile_time.md
+  - Error handling: error_handling.md
   - API:
       - jaxpbr.brdf: api/brdf.md
       - jaxpbr.sampling: api/sampling.md
