@@ -36,7 +36,6 @@ __all__ = [
     "spawn",
     "status_mib",
     "time_calls",
-    "union_seconds",
 ]
 
 
@@ -185,7 +184,7 @@ CACHE_MISS_EVENT = "/jax/compilation_cache/cache_misses"
 CACHE_RETRIEVAL_EVENT = "/jax/compilation_cache/cache_retrieval_time_sec"
 
 
-def union_seconds(spans: list[tuple[float, float]]) -> float:
+def _union(spans: list[tuple[float, float]]) -> float:
     """Seconds covered by the union of ``(start, end)`` intervals."""
     total, end = 0.0, -float("inf")
     for a, b in sorted(spans):
@@ -292,9 +291,9 @@ class CompileLog:
         def spans(*events: str) -> list[tuple[float, float]]:
             return [(a, b) for e in events for a, b, _ in self.spans.get(e, [])]
 
-        compile_s = union_seconds(spans(COMPILE_EVENT))
-        lower_and_compile = union_seconds(spans(LOWER_EVENT, COMPILE_EVENT))
-        everything = union_seconds(spans(TRACE_EVENT, LOWER_EVENT, COMPILE_EVENT))
+        compile_s = _union(spans(COMPILE_EVENT))
+        lower_and_compile = _union(spans(LOWER_EVENT, COMPILE_EVENT))
+        everything = _union(spans(TRACE_EVENT, LOWER_EVENT, COMPILE_EVENT))
 
         def ranked(event: str) -> list[tuple[str, list[float]]]:
             by_name: dict[str, list[float]] = {}

@@ -1,7 +1,7 @@
 """Where the test suite's time goes: a pytest plugin and its report.
 
 As a plugin it records, for every test, its wall time and the exclusive seconds of
-tracing, lowering and XLA compilation inside it (JAX's monitoring events, as
+tracing, lowering and XLA compilation inside it (``_harness.CompileLog``, as
 ``bench_compile.py`` reads them) and the number of XLA compilations, one JSON line
 per test in ``$JAXPBR_SUITE_PROFILE/<worker>.jsonl`` (default ``suite_profile/``).
 Notebook tests run in a kernel process of their own: only their wall time is seen.
@@ -25,24 +25,19 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import COMPILE_EVENT, LOWER_EVENT, TRACE_EVENT, union_seconds
+from _harness import CompileLog
 
 OUT = Path(os.environ.get("JAXPBR_SUITE_PROFILE", "suite_profile"))
 FIELDS = ("wall", "compile", "lower", "trace", "compilations")
 
-_spans: dict[str, list[tuple[float, float]]] = {}
+_log: Any = None
 _out: Any = None
 
 
-def _span(event: str, start: float, end: float, **kwargs: Any) -> None:
-    _spans.setdefault(event, []).append((start, end))
-
-
 def pytest_configure(config: Any) -> None:
-    import jax
-
+    global _log
     del config
-    jax.monitoring.register_event_time_span_listener(_span)
+    _log = CompileLog()
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -53,18 +48,17 @@ def pytest_runtest_protocol(item: Any, nextitem: Any) -> Any:
         OUT.mkdir(parents=True, exist_ok=True)
         worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
         _out = (OUT / f"{worker}.jsonl").open("a")
-    _spans.clear()
+    _log.reset()
+    _log.active = True
     start = time.perf_counter()
     yield
     wall = time.perf_counter() - start
-    trace, lower, comp = (
-        _spans.get(e, []) for e in (TRACE_EVENT, LOWER_EVENT, COMPILE_EVENT)
-    )
-    compile_s = union_seconds(comp)
-    lower_s = union_seconds(lower + comp) - compile_s
-    trace_s = union_seconds(trace + lower + comp) - compile_s - lower_s
-    row = {"id": item.nodeid, "wall": wall, "compile": compile_s, "lower": lower_s}
-    row |= {"trace": trace_s, "compilations": len(comp)}
+    _log.active = False
+    s = _log.summary()
+    _log.reset()  # drops the executables the log keeps
+    row = {"id": item.nodeid, "wall": wall, "compile": s["compile_s"]}
+    row |= {"lower": s["lower_s"], "trace": s["trace_s"]}
+    row |= {"compilations": s["compilations"]}
     _out.write(json.dumps(row) + "\n")
     _out.flush()
 
