@@ -17,6 +17,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 # Squared length below which a vector is treated as zero by ``safe_normalize``. It
@@ -266,3 +267,60 @@ def is_concrete(x: Any) -> bool:
     inputs, before tracing; under ``jit`` they are skipped (use checkify there).
     """
     return not isinstance(x, jax.core.Tracer)
+
+
+# Largest image side the rasteriser and the renderer accept. With it, a pixel's
+# flat index (height * width + 1 slots) and a triangle's tile count stay far inside
+# int32 (the rasteriser's counters), and one float32 image plane is at most 4 GiB.
+MAX_RESOLUTION = 32768
+
+
+def check_resolution(resolution: Any, name: str = "resolution") -> tuple[int, int]:
+    """``(height, width)`` as two Python ints in ``[1, MAX_RESOLUTION]``, or raise.
+
+    Raises:
+        ValueError: Naming ``name``, when ``resolution`` is not a pair of positive
+            integers (bools and floats included) of at most ``MAX_RESOLUTION``.
+    """
+    ok = (
+        isinstance(resolution, (tuple, list))
+        and len(resolution) == 2
+        and all(
+            isinstance(s, (int, np.integer)) and not isinstance(s, bool)
+            for s in resolution
+        )
+    )
+    if ok:
+        height, width = (int(s) for s in resolution)
+        if 1 <= height <= MAX_RESOLUTION and 1 <= width <= MAX_RESOLUTION:
+            return height, width
+    raise ValueError(
+        f"{name} must be (height, width), two ints in [1, {MAX_RESOLUTION}], "
+        f"got {resolution!r}"
+    )
+
+
+# Exponent range of clip coordinates that normalize_homogeneous leaves alone.
+_HOMOGENEOUS_RANGE = 16
+
+
+def normalize_homogeneous(
+    points: Float[ArrayLike, "*batch n 4"],
+) -> Float[Array, "*batch n 4"]:
+    """Homogeneous points, rescaled by a power of two when their magnitude is extreme.
+
+    Projective points are unchanged by a common positive factor, and a power of
+    two changes no bit of any ratio. When the largest finite magnitude of a set
+    of ``n`` points (the trailing two axes) lies outside :math:`[2^{-16}, 2^{16})`
+    the set is scaled to bring it into :math:`[1/2, 1)`, so that products of
+    three clip coordinates (edge functions, orientation determinants) neither
+    overflow nor underflow at any scene scale within the float range; sets of
+    ordinary magnitude are returned unchanged. Non-finite entries stay as they
+    are; the factor carries no gradient.
+    """
+    p = jnp.asarray(points)
+    finite = jnp.where(jnp.isfinite(p), jnp.abs(p), 0.0)
+    largest = jax.lax.stop_gradient(jnp.max(finite, axis=(-2, -1), keepdims=True))
+    _, exponent = jnp.frexp(jnp.where(largest > 0, largest, 1.0))
+    shift = jnp.where(jnp.abs(exponent) > _HOMOGENEOUS_RANGE, exponent, 0)
+    return p * jnp.ldexp(jnp.ones_like(largest), -shift)

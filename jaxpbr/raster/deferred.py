@@ -60,7 +60,13 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxpbr import brdf, envmap, gltf, ibl, ltc
-from jaxpbr._math import dot, inverse_4x4, safe_normalize, squared_norm
+from jaxpbr._math import (
+    check_resolution,
+    dot,
+    inverse_4x4,
+    safe_normalize,
+    squared_norm,
+)
 from jaxpbr.raster import shadow
 from jaxpbr.raster._pytree import register
 from jaxpbr.raster.antialias import antialias
@@ -777,7 +783,7 @@ def camera_rays(
         >>> camera_rays(vp, resolution=(1, 1)).round(6).tolist()
         [[[0.0, 0.0, -1.0]]]
     """
-    height, width = resolution
+    height, width = check_resolution(resolution)
     vp = jnp.asarray(view_projection)
     inverse = inverse_4x4(vp)
     xs = (jnp.arange(width, dtype=vp.dtype) + 0.5) / width * 2.0 - 1.0

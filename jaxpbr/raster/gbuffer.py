@@ -267,7 +267,7 @@ def rasterize_scene(
         >>> (vis.triangle_id[:, 3] >= 0).tolist()
         [[True, True, True, False], [False, False, False, False]]
     """
-    clip = jnp.asarray(clip_positions)
+    clip = _math.normalize_homogeneous(jnp.asarray(clip_positions))
     tris = scene.triangles
     num = tris.shape[0]
     soup = clip[..., tris, :]  # (*batch, T, 3, 4)
@@ -300,7 +300,7 @@ def _orientation(x: Array, y: Array, w: Array) -> Array:
 
 def _facing(clip: Array, tris: Array, tid: Array) -> Array:
     """Whether each pixel's triangle is counter-clockwise on screen (front facing)."""
-    c = clip[..., tris, :]  # (*batch, T, 3, 4)
+    c = _math.normalize_homogeneous(clip)[..., tris, :]  # (*batch, T, 3, 4)
     det = _orientation(c[..., 0], c[..., 1], c[..., 3])
     if det.ndim == 1:
         return det[tid] > 0

@@ -41,8 +41,20 @@ among the candidates at the new minimum the lowest (clipped) triangle index, so
 the result is deterministic and independent of the pass size. The work is the
 number of tiles, about the number of triangles plus their covered area over 16.
 
-**Limit.** The total number of tiles (the prefix sum) is an int32: it must stay
-below :math:`2^{31}` (e.g. 32768 screen-filling triangles at 1024 x 1024).
+**Any number of triangles.** The prefix sum is an int32, so the triangles are
+taken in segments of at most :math:`2^{30}` tiles each (found on a float32 prefix
+sum, then enumerated exactly): a scene of any size is drawn completely, one
+segment after another (33,000 screen-filling slivers at 1024 x 1024 are two).
+Memory is set by the image (a depth and an id buffer of ``height * width + 1``
+entries, the resolve's planes) and by ``items_per_pass`` (the temporaries of one
+pass), never by the number of triangles beyond their own arrays. Image sides are
+at most :data:`jaxpbr._math.MAX_RESOLUTION` (32768), which keeps pixel indices
+and one triangle's tile count inside int32.
+
+**Any scale.** Each view's clip coordinates are rescaled by a power of two when
+their magnitude is extreme (:func:`jaxpbr._math.normalize_homogeneous`), so the
+products of three coordinates in the edge functions stay finite for scenes of
+any size in the float range; ordinary magnitudes are left exactly as they are.
 
 References:
     Pineda. "A parallel algorithm for polygon rasterization". SIGGRAPH 1988.
@@ -67,8 +79,10 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from jaxpbr._math import check_resolution, is_concrete, normalize_homogeneous
 from jaxpbr.raster._pytree import register
 from jaxpbr.raster.clip import _clip_indexed
 
@@ -85,6 +99,15 @@ _TILE = 4
 # 40 MiB; more passes cost little (one O(pixels) merge each), so this bounds
 # memory, never correctness.
 _ITEMS_PER_PASS = 1 << 16
+
+# Tiles enumerated by one int32 prefix sum (a segment of the triangles): a scene
+# with more is processed in several segments. Half of int32's range, so that the
+# float32 sum that finds a segment's end may err by far more than it can.
+_SEGMENT_TILES = 1 << 30
+
+# Upper bound on items_per_pass: its candidate pixels (16 per item) and their
+# flat indices stay well inside int32, and its temporaries near 10 GiB.
+_MAX_ITEMS_PER_PASS = 1 << 24
 
 # Triangle-id buffer value for "no triangle": above any clipped triangle index.
 _NO_TRIANGLE = jnp.iinfo(jnp.int32).max
@@ -190,6 +213,9 @@ def _setup(
     """
     clip = jax.lax.stop_gradient(clip)
     new, sub, valid = _clip_indexed(clip, tris)
+    # A triangle with an index outside [0, V) is not drawn (see rasterize).
+    in_range = jnp.all((tris >= 0) & (tris < clip.shape[0]), axis=-1)
+    valid = valid & jnp.concatenate([in_range, in_range])
     allc = jnp.concatenate([clip, new])
     w = allc[:, 3]
     ok = w > 0
@@ -211,6 +237,27 @@ def _setup(
     return verts, sub, counts
 
 
+def _segment(counts: Array, start: Array, limit: int) -> tuple[Array, Array]:
+    """The next segment of clipped triangles, ``[start, stop)``, and its tile ends.
+
+    The segment is the longest run from ``start`` with at most about ``limit``
+    tiles, found on a float32 prefix sum (its rounding error, at most some
+    ``2^-24 log2(T)`` of the sum, is far below the margin from ``limit`` to
+    ``2^31``); ``ends`` is the exact int32 inclusive prefix sum of its counts
+    (zero before ``start``, constant after ``stop``). Every segment holds at
+    least one triangle; one triangle's count (at most 2^26 at the largest
+    resolution) is far below ``2^31``.
+    """
+    num_slots = counts.shape[0]
+    slot = jnp.arange(num_slots, dtype=jnp.int32)
+    rest = jnp.where(slot >= start, counts, 0)
+    over = jnp.cumsum(rest.astype(jnp.float32)) > limit
+    stop = jnp.where(jnp.any(over), jnp.argmax(over), num_slots).astype(jnp.int32)
+    stop = jnp.maximum(stop, start + 1)  # progress even past ``limit``
+    ends = jnp.cumsum(jnp.where(slot < stop, rest, 0))
+    return stop, ends
+
+
 def _coverage(
     verts: Array,
     sub: Array,
@@ -219,24 +266,25 @@ def _coverage(
     width: int,
     items_per_pass: int,
     cull_backfaces: bool,
+    segment_tiles: int = _SEGMENT_TILES,
 ) -> Array:
     """Per pixel, the index of the nearest covering clipped triangle (or sentinel)."""
     dtype = verts.dtype
     num_pixels = height * width
-    ends = jnp.cumsum(counts)  # inclusive prefix sum
-    total = ends[-1]
-    num_passes = (total + (items_per_pass - 1)) // items_per_pass
+    num_slots = counts.shape[0]
     offset = jnp.arange(_TILE * _TILE, dtype=jnp.int32)
     ox = (offset % _TILE)[None, :]
     oy = (offset // _TILE)[None, :]
     item = jnp.arange(items_per_pass, dtype=jnp.int32)
 
-    def one_pass(state: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
+    def one_pass(
+        ends: Array, total: Array, state: tuple[Array, Array, Array]
+    ) -> tuple[Array, Array, Array]:
         k, zbuf, idbuf = state
         j = k * items_per_pass + item
         live = j < total
         t = jnp.searchsorted(ends, j, side="right").astype(jnp.int32)
-        t = jnp.minimum(t, counts.shape[0] - 1)
+        t = jnp.minimum(t, num_slots - 1)
         v = jax.lax.optimization_barrier(verts[sub[t]])  # (C, 3, 4), gathered once
         geo = _geometry(v, height, width, cull_backfaces)
         local = j - (ends[t] - counts[t])
@@ -304,11 +352,23 @@ def _coverage(
         )
         return k + 1, new_z, idbuf
 
+    def segment(state: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
+        start, zbuf, idbuf = state
+        stop, ends = _segment(counts, start, segment_tiles)
+        total = ends[-1]
+        num_passes = (total + (items_per_pass - 1)) // items_per_pass
+        _, zbuf, idbuf = jax.lax.while_loop(
+            lambda s: s[0] < num_passes,
+            functools.partial(one_pass, ends, total),
+            (jnp.int32(0), zbuf, idbuf),
+        )
+        return stop, zbuf, idbuf
+
     # One slot past the image absorbs the candidates that miss.
     zbuf = jnp.full((num_pixels + 1,), jnp.inf, dtype)
     idbuf = jnp.full((num_pixels + 1,), _NO_TRIANGLE, jnp.int32)
     _, _, idbuf = jax.lax.while_loop(
-        lambda s: s[0] < num_passes, one_pass, (jnp.int32(0), zbuf, idbuf)
+        lambda s: s[0] < num_slots, segment, (jnp.int32(0), zbuf, idbuf)
     )
     return idbuf[:num_pixels]
 
@@ -386,6 +446,7 @@ def _rasterize_view(
     cull_backfaces: bool,
     items_per_pass: int,
 ) -> Visibility:
+    clip = normalize_homogeneous(clip)
     verts, sub, counts = _setup(clip, tris, height, width, cull_backfaces)
     sub_id = _coverage(
         verts, sub, counts, height, width, items_per_pass, cull_backfaces
@@ -457,8 +518,11 @@ def rasterize(
             (e.g. from :func:`jaxpbr.raster.transform_points`), one set per view
             over the leading axes.
         triangles: Vertex indices of each triangle, int32, in
-            ``[0, num_vertices)``, shared by all views.
-        resolution: Image size ``(height, width)`` in pixels.
+            ``[0, num_vertices)``, shared by all views. Concrete indices out of
+            that range raise; under ``jit`` (traced indices) a triangle with
+            an index out of range is not drawn.
+        resolution: Image size ``(height, width)`` in pixels, each in
+            ``[1, 32768]``.
         cull_backfaces: Skip triangles that are clockwise in NDC (seen from
             behind, with OpenGL's default ``glFrontFace(GL_CCW)``).
         items_per_pass: (triangle, 4 x 4 tile) work items evaluated per pass; a
@@ -469,8 +533,10 @@ def rasterize(
         The visibility buffer, with image axes ``(*batch, height, width)``.
 
     Raises:
-        ValueError: On a bad resolution or ``items_per_pass``, or on triangles
-            that are not an int32 ``(T, 3)`` array.
+        ValueError: On a bad resolution or ``items_per_pass`` (at most
+            :math:`2^{24}`), on ``clip_positions`` not of shape ``(..., V, 4)``,
+            on triangles that are not an int32 ``(T, 3)`` array, or on concrete
+            triangle indices outside ``[0, V)``.
 
     References:
         Laine, Hellsten, Karras, Seol, Lehtinen, Aila. "Modular Primitives for
@@ -500,11 +566,12 @@ def rasterize(
         >>> print(vis.depth[1, 0])
         0.5
     """
-    height, width = (int(r) for r in resolution)
-    if len(resolution) != 2 or height <= 0 or width <= 0:
-        raise ValueError(f"resolution must be (height, width) > 0, got {resolution}")
-    if int(items_per_pass) <= 0:
-        raise ValueError(f"items_per_pass must be positive, got {items_per_pass}")
+    height, width = check_resolution(resolution)
+    if not 1 <= int(items_per_pass) <= _MAX_ITEMS_PER_PASS:
+        raise ValueError(
+            f"items_per_pass must be in [1, {_MAX_ITEMS_PER_PASS}], got "
+            f"{items_per_pass}"
+        )
     tris = jnp.asarray(triangles)
     if tris.ndim != 2 or tris.shape[-1] != 3 or tris.dtype != jnp.int32:
         raise ValueError(
@@ -512,6 +579,19 @@ def rasterize(
             f"{tris.shape}"
         )
     clip = jnp.asarray(clip_positions)
+    if clip.ndim < 2 or clip.shape[-1] != 4:
+        raise ValueError(
+            f"clip_positions must have shape (..., V, 4), got {clip.shape}"
+        )
+    num_vertices = clip.shape[-2]
+    if is_concrete(tris) and tris.size:
+        host = np.asarray(tris)
+        lo, hi = int(host.min()), int(host.max())
+        if lo < 0 or hi >= num_vertices:
+            raise ValueError(
+                f"triangles must index vertices in [0, {num_vertices}) (the "
+                f"vertices of clip_positions), got indices in [{lo}, {hi}]"
+            )
     if not jnp.issubdtype(clip.dtype, jnp.floating):
         clip = clip.astype(jnp.result_type(float))
     if tris.shape[0] == 0:

@@ -442,7 +442,8 @@ def render_shadow_map(
         positions: World-space vertex positions, shared by all lights or one set
             per light.
         triangles: Vertex indices, int32.
-        resolution: Map size ``(height, width)`` in texels, positive.
+        resolution: Map size ``(height, width)`` in texels, each in
+            ``[1, 32768]``.
         cull_backfaces: Skip triangles facing away from the light (clockwise in
             its NDC).
 
@@ -451,7 +452,7 @@ def render_shadow_map(
 
     Raises:
         ValueError: If ``light_matrix`` is not ``(..., 4, 4)``, ``positions`` not
-            ``(..., V, 3)``, ``resolution`` not two positive integers, or
+            ``(..., V, 3)``, ``resolution`` not two integers in ``[1, 32768]``, or
             ``triangles`` not an int32 ``(T, 3)`` array.
 
     References:
@@ -480,20 +481,13 @@ def render_shadow_map(
     pos = jnp.asarray(positions)
     if pos.ndim < 2 or pos.shape[-1] != 3:
         raise ValueError(f"positions must have shape (..., V, 3), got {pos.shape}")
-    if (
-        not isinstance(resolution, (tuple, list))
-        or len(resolution) != 2
-        or not all(isinstance(s, int) and s > 0 for s in resolution)
-    ):
-        raise ValueError(
-            f"resolution must be (height, width), two positive ints, got {resolution!r}"
-        )
+    height, width = _math.check_resolution(resolution)
     dtype = _float_dtype(matrix, pos)
     clip = transform_points(matrix.astype(dtype), pos.astype(dtype))
     vis = rasterize(
         clip,
         triangles,
-        resolution=(resolution[0], resolution[1]),
+        resolution=(height, width),
         cull_backfaces=cull_backfaces,
     )
     depth = jnp.where(vis.triangle_id >= 0, vis.depth, jnp.ones_like(vis.depth))

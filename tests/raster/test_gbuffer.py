@@ -74,3 +74,24 @@ def test_scene_fields_are_none_without_a_scene():
         "emissive",
     )
     assert all(getattr(g, name) is None for name in scene_fields)
+
+
+def test_scene_culling_is_independent_of_the_clip_scale():
+    # A scene of extent 1e15 has clip coordinates near 1e16, whose products of
+    # three (the orientation test of back-face culling) overflow float32.
+    from jaxpbr import gltf
+    from jaxpbr.cli import DEMO_SCENE
+    from jaxpbr.raster import deferred
+    from jaxpbr.raster.gbuffer import rasterize_scene
+
+    scene = gltf.load_gltf(DEMO_SCENE)
+    view, proj = deferred.orbit_scene(scene, num_views=1, aspect=1.0)
+    clip = raster.transform_points(proj[0] @ view[0], scene.positions)
+    scales = jnp.array([1.0, 1e16, 2.0**-100])
+    vis = rasterize_scene(
+        scales[:, None, None] * clip[None], scene, resolution=(16, 16)
+    )
+    tid = np.asarray(vis.triangle_id)
+    assert (tid[0] >= 0).sum() > 20
+    np.testing.assert_array_equal(tid[1], tid[0])
+    np.testing.assert_array_equal(tid[2], tid[0])

@@ -17,6 +17,7 @@ from _raster_scenes import grid_mesh, ndc_to_clip, pixel_centres, signed_area
 from _tolerances import atol, rtol
 
 from jaxpbr import raster
+from jaxpbr._math import check_resolution
 from jaxpbr.raster import rasterizer
 
 
@@ -268,6 +269,98 @@ def test_overflow_scene_is_rendered_completely():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_clip_coordinates_of_any_magnitude_give_the_same_image():
+    # Homogeneous points scaled by a common factor are the same points: products
+    # of three clip coordinates at 2^100 (1e30) overflow float32 and at 2^-100
+    # underflow unless the rasteriser rescales them first.
+    v, f = raster.icosphere(subdivisions=2)
+    proj = raster.perspective(math.radians(45.0), 1.0, 0.5, 10.0)
+    view = raster.look_at(
+        jnp.array([2.0, 1.0, 2.0]), jnp.zeros(3), jnp.array([0.0, 1.0, 0.0])
+    )
+    clip = raster.transform_points(proj @ view, jnp.asarray(v))
+    scales = jnp.array([1.0, 2.0**100, 2.0**-100, 2.0**60, 3.0e25])
+    vis = raster.rasterize(
+        scales[:, None, None] * clip[None],
+        jnp.asarray(f),
+        resolution=(16, 16),
+        cull_backfaces=True,
+    )
+    tid = np.asarray(vis.triangle_id)
+    assert (tid[0] >= 0).sum() > 50
+    for k in range(1, scales.shape[0]):
+        np.testing.assert_array_equal(tid[k], tid[0])
+        for leaf in jax.tree.leaves(vis)[1:]:
+            np.testing.assert_allclose(
+                np.asarray(leaf)[k], np.asarray(leaf)[0], rtol=1e-5, atol=1e-6
+            )
+
+
+def test_segments_of_the_tile_list_match_one_segment():
+    # The tile list cut into segments of at most 50 tiles (about 60 segments, most
+    # ending inside a triangle's run of 24 tiles or on a culled slot) gives the
+    # same visibility as one segment, bit for bit.
+    clip, tris, nearest = _overflow_scene(num=60)
+    res = (16, 24)
+    verts, sub, counts = _setup(clip, tris, *res, False)
+    coverage = jax.jit(rasterizer._coverage, static_argnums=(3, 4, 5, 6, 7))
+    one = coverage(verts, sub, counts, *res, 37, False, rasterizer._SEGMENT_TILES)
+    many = coverage(verts, sub, counts, *res, 37, False, 50)
+    np.testing.assert_array_equal(np.asarray(many), np.asarray(one))
+    np.testing.assert_array_equal(np.asarray(one), nearest)
+
+
+def test_tile_counts_beyond_int32_are_segmented_exactly():
+    # 33,000 screen-spanning slivers at 1024 x 1024 are 33,000 * 256^2 tiles,
+    # about 2.16e9 > 2^31 - 1: one int32 prefix sum overflows (the rasteriser drew
+    # nothing). The segments cover every triangle once, each segment's exact int32
+    # sum stays below 2^31, and the segment sums add to the Python-int total.
+    num, side = 33_000, 1024
+    rng = np.random.default_rng(1)
+    # Slivers along the diagonal from the top-left to the bottom-right corner,
+    # their third vertex 0.05 to 0.5 px off it (perpendicular).
+    a = np.array([[-1.0, 1.0]])
+    b = np.array([[1.0, -1.0]])
+    off = rng.uniform(0.1, 1.0, (num, 1, 1)) * np.array([[[1.0, 1.0]]]) / side
+    pts = np.concatenate(
+        [np.broadcast_to(a, (num, 1, 2)), np.broadcast_to(b, (num, 1, 2)), b + off],
+        axis=1,
+    )
+    clip = jnp.asarray(ndc_to_clip(pts.reshape(-1, 2), 0.0), jnp.float32)
+    tris = jnp.arange(3 * num, dtype=jnp.int32).reshape(-1, 3)
+    _, _, counts = _setup(clip, tris, side, side, False)
+    host = np.asarray(counts).astype(np.int64)
+    assert host.sum() == num * (side // 4) ** 2 > 2**31
+    segment = jax.jit(rasterizer._segment, static_argnums=2)
+    start, total, segments = 0, 0, 0
+    while start < host.size:
+        stop, ends = segment(counts, jnp.int32(start), rasterizer._SEGMENT_TILES)
+        stop, ends = int(stop), np.asarray(ends)
+        assert stop > start
+        assert ends[-1] == host[start:stop].sum() < 2**31
+        assert ends[-1] <= rasterizer._SEGMENT_TILES or stop == start + 1
+        total, start, segments = total + int(ends[-1]), stop, segments + 1
+    assert total == host.sum()
+    assert segments == 3
+
+
+def test_out_of_range_indices_raise_eagerly_and_are_not_drawn_under_jit():
+    clip, tris = _tri()
+    for bad in ([[0, 1, 3]], [[-1, 1, 2]]):
+        with pytest.raises(
+            ValueError, match=r"triangles must index vertices in \[0, 3\)"
+        ):
+            raster.rasterize(clip, jnp.array(bad, jnp.int32), resolution=(4, 4))
+    # Under jit the indices are not known: such a triangle is not drawn (neither
+    # clamped to the last vertex nor wrapped around as NumPy's -1 would be).
+    draw = jax.jit(lambda t: raster.rasterize(clip, t, resolution=(4, 4)).triangle_id)
+    good = np.asarray(draw(tris))
+    assert (good == 0).any()
+    for bad in ([[0, 1, 3]], [[-1, 1, 2]], [[0, 1, 2**30]]):
+        ids = np.asarray(draw(jnp.array(bad, jnp.int32)))
+        np.testing.assert_array_equal(ids, -1)
+
+
 @pytest.mark.slow
 def test_overflow_matches_default_on_icosphere():
     v, f = raster.icosphere(subdivisions=3)
@@ -375,15 +468,16 @@ def test_batch_of_views_matches_loop_and_vmap():
         # The floats agree to rounding: the three are separately compiled programs
         # (XLA may fuse and contract them differently). Barycentrics are ratios of
         # edge functions whose rounding is relative to values of order one, so a
-        # small coordinate carries an absolute error of a few float32 ulp of 1.
+        # small coordinate carries an absolute error of some ten float32 ulp of 1;
+        # their derivatives (differences of such ratios) some twenty relative ulp.
         for a, b, c in zip(
             jax.tree.leaves(one),
             jax.tree.leaves(batched),
             jax.tree.leaves(mapped),
             strict=True,
         ):
-            np.testing.assert_allclose(np.asarray(b)[i], a, rtol=1e-6, atol=1e-6)
-            np.testing.assert_allclose(np.asarray(c)[i], a, rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(np.asarray(b)[i], a, rtol=3e-6, atol=2e-6)
+            np.testing.assert_allclose(np.asarray(c)[i], a, rtol=3e-6, atol=2e-6)
     # A (1, 3) batch keeps its shape (traced only: no extra compilation).
     nested = jax.eval_shape(
         lambda c: raster.rasterize(c, tris, resolution=(16, 16)), clip[None]
@@ -449,14 +543,25 @@ def test_gradient_is_finite_with_background_and_clipping():
 
 def test_bad_arguments_raise():
     clip, tris = _tri()
-    with pytest.raises(ValueError, match="resolution"):
-        raster.rasterize(clip, tris, resolution=(0, 4))
-    # The jaxtyping hook of the test suite rejects the dtype before the function
-    # body does (a TypeError); without it the body raises ValueError.
+    for res in [(0, 4), (4, 32769), (-1, 4)]:
+        with pytest.raises(ValueError, match="resolution"):
+            raster.rasterize(clip, tris, resolution=res)
+    # Wrong types: the suite's jaxtyping hook rejects some of them before the body
+    # does, so the check itself is called here.
+    for res in [(4,), 16, (4.0, 4), (2.7, 3.2), (True, 4), (4, 4, 4), None]:
+        with pytest.raises(ValueError, match=r"^shape must be \(height, width\)"):
+            check_resolution(res, "shape")
+    assert check_resolution([np.int64(3), 5]) == (3, 5)
+    # The jaxtyping hook of the test suite rejects shape and dtype before the
+    # function body does (a TypeError); without it the body raises ValueError.
+    with pytest.raises((ValueError, TypeError), match="clip_positions"):
+        raster.rasterize(clip[:, :3], tris, resolution=(4, 4))
     with pytest.raises((ValueError, TypeError), match=r"int32|triangles"):
         raster.rasterize(clip, tris.astype(jnp.float32), resolution=(4, 4))
     with pytest.raises(ValueError, match="items_per_pass"):
         raster.rasterize(clip, tris, resolution=(4, 4), items_per_pass=0)
+    with pytest.raises(ValueError, match="items_per_pass"):
+        raster.rasterize(clip, tris, resolution=(4, 4), items_per_pass=2**24 + 1)
 
 
 def test_empty_triangle_list():

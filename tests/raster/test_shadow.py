@@ -498,7 +498,9 @@ def test_pcf_ramps_monotonically_over_two_radius_texels(edge_map, pcf_radius):
 
 
 def test_stacked_lights_equal_one_at_a_time(scene_maps, quad_maps, edge_map):
-    np.testing.assert_array_equal(edge_map.depth, quad_maps.depth[-1])
+    # Separately compiled programs (one light, a stack of four) agree to float32
+    # rounding of the window depth (XLA fuses and contracts them differently).
+    np.testing.assert_allclose(edge_map.depth, quad_maps.depth[-1], rtol=0, atol=1e-7)
     np.testing.assert_array_equal(edge_map.light_matrix, quad_maps.light_matrix[-1])
     assert edge_map.depth.shape == (RES, RES) and edge_map.perspective.shape == ()
     np.testing.assert_array_equal(scene_maps.perspective, [False, False, True])
