@@ -6,8 +6,26 @@ and the asset's KHR_lights_punctual lights with shadow maps, then exposes, tone
 maps and encodes it (:func:`jaxpbr.tonemap.display`), and writes a PNG, or the
 linear HDR radiance as OpenEXR when the output name ends in ``.exr``. With
 ``--views N`` it renders a turntable of N views around the asset, in batches,
-with a progress bar, into ``NAME_000.png``, ``NAME_001.png``, ... Errors are
-reported in one line (``error: ...``) with exit status 2.
+with a progress bar, into ``NAME_000.png``, ``NAME_001.png``, ...
+
+Every failure is reported in one line, ``error: ...`` with a hint where there is
+one, and exit status 2 (``--traceback`` shows the Python traceback of an unexpected
+one). Checked before rendering: the options (``--exposure`` finite and within
+``[-64, 64]`` stops, ``--size`` and ``--shadow-size`` at most 32768 pixels a side),
+the output paths (no directory, in a folder that exists, or can be created, and
+can be written in), the asset (loaded by :func:`jaxpbr.gltf.load_gltf`, with a
+triangle of non-zero area; its loader's warnings become ``warning:`` lines) and the
+environment map (at least 5 x 10 texels). Checked after: a view with NaN or
+infinite pixels is an error, unless ``--allow-non-finite`` has them written black
+with a ``warning:``; a view that no geometry covers gives a ``warning:``. An
+out-of-memory error, XLA's ``RESOURCE_EXHAUSTED`` or Python's ``MemoryError``,
+names what did not fit and the option that makes it smaller (``--size``,
+``--views-per-batch``, ``--shadow-size``). Each file is first written to a hidden
+file beside its destination (``.NAME.PID.partial.png``); these replace the
+destinations only once every view has rendered and passed, and a failed run
+removes them, leaving what was there. ``--exr-pixel-type`` chooses half or float
+EXR channels; by default half, or float (with a ``note:``) when a value exceeds
+65504, the largest half. ``docs/error_handling.md`` lists the checks.
 
 Compiled programs are kept in JAX's persistent compilation cache
 (:func:`jaxpbr.enable_compilation_cache`), so that a second run skips most of the
@@ -31,15 +49,19 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import importlib.resources
 import math
 import os
+import stat
 import sys
+import tempfile
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import jax
 import numpy as np
@@ -56,10 +78,46 @@ _ENVIRONMENT = (
     importlib.resources.files("jaxpbr") / "data" / "venice_sunset_256x128.exr"
 )
 
-# Views rendered per batch: enough to amortise a call, few enough that the
-# progress bar moves and a 1024^2 batch stays within a few GiB.
+# Views rendered per batch by default: enough to amortise a call, few enough that
+# the progress bar moves and a 1024^2 batch stays within a few GiB.
 _VIEWS_PER_BATCH = 4
 _BAR_WIDTH = 30
+
+# Largest image or shadow map side. Window coordinates are float32 (24-bit
+# significand): below 2^15 they are spaced at most 2^-9 pixel apart, finer than
+# the 8 bits of sub-pixel precision Direct3D 11 requires of hardware rasterisers
+# (D3D11_SUBPIXEL_FRACTIONAL_BIT_COUNT) over viewports of at most 32767 pixels
+# (D3D11_VIEWPORT_BOUNDS_MAX). It also keeps the rasteriser's int32 pixel index,
+# row * width + column (one slot past the last pixel), below 2^31: 2^30 + 1 at
+# most. There is no separate pixel-count limit: memory runs out first, and is
+# reported as such.
+_MAX_SIDE = 1 << 15
+
+# Largest |--exposure|, in stops. The exposure scales radiance r by 2^EV before
+# tone mapping; for |EV| <= 64, 2^EV r is a finite float32 for every r below 2^64
+# (1.8e19; a 100 klx sun lights a white surface to about 3e4) and a normal one for
+# every r above 2^-62 (darker is black on any display). No picture needs more: the
+# eye adapts over about 46 stops (1e-6 to 1e8 cd/m^2).
+_MAX_EXPOSURE = 64.0
+
+# Environment maps: prepare_environment's default irradiance ("sh_lights") takes
+# the 32 brightest texels as lights (jaxpbr.ibl.sh_project_with_lights'
+# num_lights) and needs more texels than that: an (h, 2h) map has 2 h^2 of them,
+# so h >= 5.
+_ENV_LIGHTS = 32
+_MIN_ENV_HEIGHT = math.isqrt(_ENV_LIGHTS // 2) + 1
+
+# Largest finite IEEE 754 binary16 value, (2 - 2^-10) * 2^15: the largest value a
+# half EXR stores.
+_HALF_MAX = 65504.0
+_EXR_PIXEL_TYPES = ("auto", "half", "float")
+
+# Triangles whose area is computed at once when checking that the asset has one
+# of non-zero area (float64 corners: 72 bytes a triangle).
+_AREA_CHUNK = 1 << 20
+
+# Views named in the warning about empty frames of a turntable.
+_LISTED_VIEWS = 5
 
 # The environment variable that chooses the compilation cache, and its values (after
 # stripping and lowering case) that turn the cache off or mean the default
@@ -78,8 +136,15 @@ _render_scene = jax.jit(
 _shadow_maps = jax.jit(deferred.shadow_maps, static_argnames=("resolution",))
 
 
-class _UsageError(Exception):
-    """A bad argument or input file, reported in one line."""
+class _CommandError(Exception):
+    """A failure reported in one line: a bad argument or input, or a bad result."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser that reports a bad command line as a _CommandError."""
+
+    def error(self, message: str) -> NoReturn:
+        raise _CommandError(f"{message} (see {self.prog} --help)")
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -91,13 +156,16 @@ def _parse_size(text: str) -> tuple[int, int]:
         ) from None
     if width < 1 or height < 1:
         raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
+    if max(width, height) > _MAX_SIDE:
+        raise argparse.ArgumentTypeError(
+            f"at most {_MAX_SIDE} pixels a side (float32 window coordinates), got "
+            f"{text!r}"
+        )
     return width, height
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m jaxpbr", description="jaxpbr command-line tools."
-    )
+    parser = _Parser(prog="python -m jaxpbr", description="jaxpbr command-line tools.")
     commands = parser.add_subparsers(dest="command", required=True)
     r = commands.add_parser(
         "render",
@@ -127,10 +195,38 @@ def _parser() -> argparse.ArgumentParser:
         default="agx",
         help=f"one of {sorted(tonemap.TONEMAPPERS)}",
     )
-    r.add_argument("--exposure", type=float, default=0.0, help="stops (default 0)")
-    r.add_argument("--size", type=_parse_size, default=(640, 360), metavar="WxH")
+    r.add_argument(
+        "--exposure",
+        type=float,
+        default=0.0,
+        metavar="EV",
+        help=f"stops, in [-{_MAX_EXPOSURE:g}, {_MAX_EXPOSURE:g}] (default 0; PNG "
+        "only: an EXR holds the linear radiance)",
+    )
+    r.add_argument(
+        "--size",
+        type=_parse_size,
+        default=(640, 360),
+        metavar="WxH",
+        help=f"image size, at most {_MAX_SIDE} a side (default 640x360)",
+    )
     r.add_argument("--output", "-o", type=Path, default=Path("out/render.png"))
+    r.add_argument(
+        "--exr-pixel-type",
+        choices=_EXR_PIXEL_TYPES,
+        default="auto",
+        help="EXR channels: half, float, or auto (the default): half unless a "
+        f"value exceeds {_HALF_MAX:g}, the largest half",
+    )
     r.add_argument("--views", type=int, default=1, help="turntable views (default 1)")
+    r.add_argument(
+        "--views-per-batch",
+        type=int,
+        default=_VIEWS_PER_BATCH,
+        metavar="K",
+        help=f"views rendered at once (default {_VIEWS_PER_BATCH}; fewer take less "
+        "memory)",
+    )
     r.add_argument(
         "--camera",
         default="auto",
@@ -138,16 +234,29 @@ def _parser() -> argparse.ArgumentParser:
         "index",
     )
     r.add_argument(
-        "--shadow-size", type=int, default=1024, help="shadow map texels; 0 = off"
+        "--shadow-size",
+        type=int,
+        default=1024,
+        help=f"shadow map texels a side, at most {_MAX_SIDE}; 0 = off",
     )
     r.add_argument(
         "--samples", type=int, default=64, help="prefilter samples per texel"
+    )
+    r.add_argument(
+        "--allow-non-finite",
+        action="store_true",
+        help="write frames with NaN or infinite pixels (as black) instead of failing",
     )
     r.add_argument(
         "--no-cache",
         action="store_true",
         help="run without the compilation cache (one given to JAX itself, by "
         "JAX_COMPILATION_CACHE_DIR, stays in use)",
+    )
+    r.add_argument(
+        "--traceback",
+        action="store_true",
+        help="show the Python traceback of an unexpected error",
     )
     return parser
 
@@ -163,15 +272,154 @@ def _compilation_cache(args: argparse.Namespace, stream: Any) -> None:
     if word in _CACHE_OFF:
         return
     path = None if word is None or word in _CACHE_DEFAULT else setting
-    # The warning for an unusable directory becomes a line of the command's output.
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with _warnings_to(stream):
         try:
             compilation.enable_compilation_cache(path=path)
         except ValueError as error:
-            raise _UsageError(f"{_CACHE_VARIABLE}: {error}") from None
-    for warning in caught:
-        stream.write(f"warning: {warning.message}\n")
+            raise _CommandError(f"{_CACHE_VARIABLE}: {error}") from None
+
+
+@contextlib.contextmanager
+def _warnings_to(stream: Any) -> Iterator[None]:
+    """Python warnings raised inside become ``warning:`` lines of the output."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        finally:
+            for warning in caught:
+                stream.write(f"warning: {_one_line(str(warning.message))}\n")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.splitlines())
+
+
+def _is_out_of_memory(error: BaseException) -> bool:
+    # XLA reports a failed allocation as a runtime error with the status code
+    # RESOURCE_EXHAUSTED; NumPy and Python raise MemoryError.
+    return isinstance(error, MemoryError) or (
+        isinstance(error, jax.errors.JaxRuntimeError)
+        and "RESOURCE_EXHAUSTED" in str(error)
+    )
+
+
+@contextlib.contextmanager
+def _memory(what: str, hint: str) -> Iterator[None]:
+    """An out-of-memory error inside becomes "out of memory WHAT; HINT"."""
+    try:
+        yield
+    except Exception as error:
+        if not _is_out_of_memory(error):
+            raise
+        raise _CommandError(_out_of_memory(error, what, hint)) from None
+
+
+def _out_of_memory(error: BaseException, what: str, hint: str) -> str:
+    # XLA's message starts with the allocation that failed; the rest (a dump of
+    # the buffers live at the time) is too long for a line.
+    first = str(error).strip().splitlines()[:1]
+    detail = f" ({first[0]})" if first else ""
+    return f"out of memory{' ' if what else ''}{what}{detail}; {hint}"
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Refuses, before anything is loaded, options the run would fail on."""
+    if args.tonemap not in tonemap.TONEMAPPERS:
+        raise _CommandError(
+            f"--tonemap must be one of {sorted(tonemap.TONEMAPPERS)}, got "
+            f"{args.tonemap!r}"
+        )
+    if not (math.isfinite(args.exposure) and abs(args.exposure) <= _MAX_EXPOSURE):
+        raise _CommandError(
+            f"--exposure must be a finite number of stops in [-{_MAX_EXPOSURE:g}, "
+            f"{_MAX_EXPOSURE:g}], got {args.exposure}"
+        )
+    if args.views < 1:
+        raise _CommandError(f"--views must be >= 1, got {args.views}")
+    if args.views_per_batch < 1:
+        raise _CommandError(
+            f"--views-per-batch must be >= 1, got {args.views_per_batch}"
+        )
+    if not 0 <= args.shadow_size <= _MAX_SIDE:
+        raise _CommandError(
+            f"--shadow-size must be in [0, {_MAX_SIDE}], got {args.shadow_size}"
+        )
+    if args.samples < 1:
+        raise _CommandError(f"--samples must be >= 1, got {args.samples}")
+    if not (math.isfinite(args.env_intensity) and args.env_intensity >= 0):
+        raise _CommandError(f"--env-intensity must be >= 0, got {args.env_intensity}")
+    suffix = args.output.suffix.lower()
+    if suffix not in (".png", ".exr"):
+        raise _CommandError(f"--output must end in .png or .exr, got {args.output}")
+    if suffix != ".exr" and args.exr_pixel_type != "auto":
+        raise _CommandError(
+            f"--exr-pixel-type applies to .exr output only, got --output {args.output}"
+        )
+
+
+def _check_outputs(paths: Sequence[Path]) -> None:
+    """Refuses output paths that cannot be written (io creates missing folders)."""
+    for path in paths:
+        if path.is_dir():
+            raise _CommandError(
+                f"--output {path} is a directory; name a file in it, e.g. "
+                f"{path / ('render' + path.suffix)}"
+            )
+    # The views of a turntable share one folder. The nearest folder of it that
+    # exists must be one that a file can be created in: the missing ones below it
+    # are created when the first file is written.
+    path = paths[0]
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise _CommandError(f"--output {path}: {folder} is not a directory")
+    # Creating a file is the test that holds for every user and file system
+    # (os.access says yes to root on a read-only mount or in /proc).
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".jaxpbr-write-test.", dir=folder)
+    except OSError as error:
+        raise _CommandError(
+            f"--output {path}: cannot write in {folder} ({error.strerror})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _load_scene(args: argparse.Namespace, stream: Any) -> tuple[gltf.Scene, str]:
+    name = str(args.asset) if args.asset is not None else "demo scene"
+    try:
+        with _warnings_to(stream):
+            if args.asset is None:
+                with importlib.resources.as_file(DEMO_SCENE) as path:
+                    scene = gltf.load_gltf(path)
+            else:
+                scene = gltf.load_gltf(args.asset)
+    except (OSError, ValueError) as error:
+        raise _CommandError(_one_line(str(error))) from None
+    _check_area(scene, name)
+    return scene, name
+
+
+def _check_area(scene: gltf.Scene, name: str) -> None:
+    """Refuses a scene whose triangles all have zero area: nothing can be drawn.
+
+    Its bounding sphere would have no radius (or a line's), and the turntable no
+    distance to stand at. The loader refuses a scene without triangles.
+    """
+    positions = np.asarray(scene.positions)
+    triangles = np.asarray(scene.triangles)
+    for start in range(0, triangles.shape[0], _AREA_CHUNK):
+        corners = positions[triangles[start : start + _AREA_CHUNK]].astype(np.float64)
+        cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        if np.any(cross != 0):
+            return
+    raise _CommandError(
+        f"{name}: all {triangles.shape[0]} triangles have zero area in float32 "
+        "(a scale of 0, or coordinates too large for float32 to tell the corners "
+        "apart); nothing to render"
+    )
 
 
 def _environment(args: argparse.Namespace) -> deferred.Environment | None:
@@ -184,10 +432,22 @@ def _environment(args: argparse.Namespace) -> deferred.Environment | None:
         else:
             radiance = envmap.load_environment(args.env)
     except (OSError, ValueError) as error:
-        raise _UsageError(f"--env: {error}") from None
-    return deferred.prepare_environment(
-        radiance, intensity=args.env_intensity, num_samples=args.samples
-    )
+        raise _CommandError(f"--env: {_one_line(str(error))}") from None
+    height, width = (int(n) for n in radiance.shape[:2])
+    if height < _MIN_ENV_HEIGHT:
+        raise _CommandError(
+            f"--env: {args.env}: {height} x {width} texels is too small; an "
+            f"environment map needs at least {_MIN_ENV_HEIGHT} x "
+            f"{2 * _MIN_ENV_HEIGHT} (its {_ENV_LIGHTS} brightest texels become "
+            "lights); --env none renders without one"
+        )
+    with _memory(
+        f"preparing the {height} x {width} environment map",
+        "try a smaller map, fewer --samples, or --env none",
+    ):
+        return deferred.prepare_environment(
+            radiance, intensity=args.env_intensity, num_samples=args.samples
+        )
 
 
 def _cameras(
@@ -205,25 +465,41 @@ def _cameras(
         try:
             index = int(index)
         except ValueError:
-            raise _UsageError(
+            raise _CommandError(
                 f"--camera must be 'auto', 'orbit' or an index, got {args.camera!r}"
             ) from None
     try:
         view, proj = deferred.scene_camera(scene, aspect=aspect, index=index)
     except ValueError as error:
-        raise _UsageError(f"--camera: {error}") from None
+        raise _CommandError(f"--camera: {error}") from None
     return view[None], proj[None]
 
 
-def _progress(done: int, total: int, start: float, stream: Any) -> None:
-    filled = round(_BAR_WIDTH * done / total)
-    elapsed = time.perf_counter() - start
-    rate = f"{elapsed / done:.2f} s/view" if done else ""
-    bar = "#" * filled + "-" * (_BAR_WIDTH - filled)
-    stream.write(f"\r[{bar}] {done}/{total} views {rate}")
-    if done == total:
-        stream.write("\n")
-    stream.flush()
+class _Progress:
+    """The progress bar: one line, redrawn, ended by :meth:`close`."""
+
+    def __init__(self, total: int, stream: Any) -> None:
+        self.total = total
+        self.stream = stream
+        self.start = time.perf_counter()
+        self.open = False
+
+    def update(self, done: int) -> None:
+        filled = round(_BAR_WIDTH * done / self.total)
+        elapsed = time.perf_counter() - self.start
+        rate = f"{elapsed / done:.2f} s/view" if done else ""
+        bar = "#" * filled + "-" * (_BAR_WIDTH - filled)
+        self.stream.write(f"\r[{bar}] {done}/{self.total} views {rate}")
+        self.stream.flush()
+        self.open = True
+        if done == self.total:
+            self.close()
+
+    def close(self) -> None:
+        # A message after an unfinished bar starts on a line of its own.
+        if self.open:
+            self.stream.write("\n")
+            self.open = False
 
 
 def _output_paths(output: Path, views: int) -> list[Path]:
@@ -234,44 +510,146 @@ def _output_paths(output: Path, views: int) -> list[Path]:
     ]
 
 
-def _render(args: argparse.Namespace, stream: Any) -> list[Path]:
-    if args.tonemap not in tonemap.TONEMAPPERS:
-        raise _UsageError(
-            f"--tonemap must be one of {sorted(tonemap.TONEMAPPERS)}, got "
-            f"{args.tonemap!r}"
-        )
-    if args.views < 1:
-        raise _UsageError(f"--views must be >= 1, got {args.views}")
-    if args.shadow_size < 0:
-        raise _UsageError(f"--shadow-size must be >= 0, got {args.shadow_size}")
-    if args.samples < 1:
-        raise _UsageError(f"--samples must be >= 1, got {args.samples}")
-    if not (math.isfinite(args.env_intensity) and args.env_intensity >= 0):
-        raise _UsageError(f"--env-intensity must be >= 0, got {args.env_intensity}")
-    suffix = args.output.suffix.lower()
-    if suffix not in (".png", ".exr"):
-        raise _UsageError(f"--output must end in .png or .exr, got {args.output}")
+def _staging_path(path: Path) -> Path:
+    # Beside the destination, so that the final rename stays on one file system
+    # (atomic); hidden, and this process's own.
+    return path.with_name(f".{path.name}.{os.getpid()}.partial{path.suffix}")
+
+
+def _publish(staged: Path, path: Path) -> None:
+    """Renames a staged file over ``path``, keeping the mode of a file there."""
     try:
-        if args.asset is None:
-            with importlib.resources.as_file(DEMO_SCENE) as path:
-                scene = gltf.load_gltf(path)
-        else:
-            scene = gltf.load_gltf(args.asset)
-    except (OSError, ValueError) as error:
-        raise _UsageError(str(error)) from None
+        with contextlib.suppress(FileNotFoundError):
+            os.chmod(staged, stat.S_IMODE(path.stat().st_mode))
+        os.replace(staged, path)
+    except OSError as error:
+        raise _CommandError(f"cannot write {path}: {error.strerror or error}") from None
+
+
+@dataclasses.dataclass
+class _Tally:
+    """What the checks of the frames found, reported once at the end of a run."""
+
+    non_finite: int = 0
+    empty: list[int] = dataclasses.field(default_factory=list)
+    float_exr: int = 0
+
+
+def _checked_frame(
+    image: np.ndarray,
+    mask: np.ndarray,
+    index: int,
+    args: argparse.Namespace,
+    tally: _Tally,
+) -> tuple[np.ndarray, str]:
+    """View ``index``'s radiance as it is written, and its EXR pixel type."""
+    finite = np.isfinite(image).all(axis=-1)
+    bad = int(np.count_nonzero(~finite))
+    if bad:
+        if not args.allow_non_finite:
+            view = f" of view {index}" if args.views > 1 else ""
+            raise _CommandError(
+                f"{bad} of {finite.size} pixels{view} are not finite (NaN or inf); "
+                "nothing was written (--allow-non-finite writes them black)"
+            )
+        tally.non_finite += bad
+        image = np.where(finite[..., None], image, 0.0)
+    if not mask.any():
+        tally.empty.append(index)
+    pixel_type = "none"
+    if args.output.suffix.lower() == ".exr":
+        pixel_type = _exr_pixel_type(image, args.exr_pixel_type)
+        if pixel_type == "float" and args.exr_pixel_type == "auto":
+            tally.float_exr += 1
+    return image, pixel_type
+
+
+def _report(tally: _Tally, args: argparse.Namespace, stream: Any) -> None:
+    """The ``warning:`` and ``note:`` lines of a run that succeeded."""
     width, height = args.size
-    environment = _environment(args)
+
+    def views(count: int) -> str:
+        if args.views == 1:
+            return "the frame has"
+        return f"{count} of {args.views} views have"
+
+    if tally.non_finite:
+        stream.write(
+            f"warning: {tally.non_finite} of {width * height * args.views} pixels "
+            "are not finite (NaN or inf); written black\n"
+        )
+    if tally.empty:
+        listed = ", ".join(str(k) for k in tally.empty[:_LISTED_VIEWS])
+        more = ", ..." if len(tally.empty) > _LISTED_VIEWS else ""
+        plural = "s" if len(tally.empty) > 1 else ""
+        which = "" if args.views == 1 else f" (view{plural} {listed}{more})"
+        stream.write(
+            f"warning: {views(len(tally.empty))} no pixel covered by geometry"
+            f"{which}; check --camera and the asset's extent\n"
+        )
+    if tally.float_exr:
+        stream.write(
+            f"note: {views(tally.float_exr)} values above {_HALF_MAX:g}, the "
+            "largest half; written as float EXR\n"
+        )
+
+
+def _exr_pixel_type(image: np.ndarray, choice: str) -> str:
+    """The EXR pixel type ``--exr-pixel-type`` gives for ``image``."""
+    largest = float(np.abs(image).max())
+    if choice == "auto":
+        return "half" if largest <= _HALF_MAX else "float"
+    if choice == "half" and largest > _HALF_MAX:
+        raise _CommandError(
+            f"values up to {largest:.4g} exceed {_HALF_MAX:g}, the largest half; "
+            "use --exr-pixel-type float (or auto); nothing was written"
+        )
+    return choice
+
+
+def _write(
+    path: Path,
+    staged: Path,
+    image: np.ndarray,
+    args: argparse.Namespace,
+    pixel_type: str,
+) -> None:
+    """Writes one frame's linear radiance, as ``path``'s suffix says, to ``staged``."""
+    try:
+        if path.suffix.lower() == ".exr":
+            jio.write_exr(staged, image, pixel_type=pixel_type)
+        else:
+            codes = tonemap.display(
+                image, exposure=2.0**args.exposure, method=args.tonemap
+            )
+            jio.write_png(staged, np.asarray(codes) / 255.0)
+    except OSError as error:
+        raise _CommandError(f"cannot write {path}: {error.strerror or error}") from None
+
+
+def _render(args: argparse.Namespace, stream: Any) -> list[Path]:
+    _check_options(args)
+    paths = _output_paths(args.output, args.views)
+    _check_outputs(paths)
+    scene, name = _load_scene(args, stream)
+    width, height = args.size
     # Host arrays: the batches below are cut and padded in NumPy (as JAX operations
     # outside a program, each would be compiled on its own first).
     views, projections = (np.asarray(m) for m in _cameras(scene, args, width / height))
+    environment = _environment(args)
     lights = scene.lights if int(scene.lights.kind.shape[0]) else None
+    num_lights = 0 if lights is None else int(lights.kind.shape[0])
     shadows = None
     if lights is not None and args.shadow_size:
-        shadows = _shadow_maps(scene, lights, resolution=args.shadow_size)
-    name = args.asset.name if args.asset is not None else "demo scene"
+        size = args.shadow_size
+        with _memory(
+            f"making {num_lights} shadow maps of {size}x{size}",
+            "try a smaller --shadow-size (0 turns shadows off)",
+        ):
+            shadows = _shadow_maps(scene, lights, resolution=size)
     stream.write(
-        f"rendering {name}: {scene.triangles.shape[0]} triangles, "
-        f"{0 if lights is None else lights.kind.shape[0]} lights, "
+        f"rendering {name if args.asset is None else args.asset.name}: "
+        f"{scene.triangles.shape[0]} triangles, {num_lights} lights, "
         f"{args.views} view(s) at {width}x{height}\n"
     )
 
@@ -286,31 +664,45 @@ def _render(args: argparse.Namespace, stream: Any) -> list[Path]:
             environment=environment,
         )
 
-    paths = _output_paths(args.output, args.views)
-    exposure = 2.0**args.exposure
-    start = time.perf_counter()
-    _progress(0, args.views, start, stream)
-    batch = min(_VIEWS_PER_BATCH, args.views)
-    for first in range(0, args.views, batch):
-        chunk = slice(first, min(first + batch, args.views))
-        count = chunk.stop - chunk.start
-        # A short last chunk is padded so that one program serves every chunk.
-        pad = batch - count
-        v = np.concatenate([views[chunk], np.repeat(views[-1:], pad, axis=0)])
-        p = np.concatenate(
-            [projections[chunk], np.repeat(projections[-1:], pad, axis=0)]
-        )
-        radiance = np.asarray(frames(v, p).radiance[:count])
-        for k in range(count):
-            path = paths[chunk.start + k]
-            if suffix == ".exr":
-                jio.write_exr(path, radiance[k])
-            else:
-                codes = tonemap.display(
-                    radiance[k], exposure=exposure, method=args.tonemap
+    batch = min(args.views_per_batch, args.views)
+    if batch == 1:
+        what, hint = f"rendering {width}x{height}", "try a smaller --size"
+    else:
+        what = f"rendering {batch} views of {width}x{height} at once"
+        hint = "try a smaller --size or --views-per-batch"
+    staged = [_staging_path(p) for p in paths]
+    tally = _Tally()
+    progress = _Progress(args.views, stream)
+    try:
+        progress.update(0)
+        for first in range(0, args.views, batch):
+            chunk = slice(first, min(first + batch, args.views))
+            count = chunk.stop - chunk.start
+            # A short last chunk is padded so that one program serves every chunk.
+            pad = batch - count
+            v = np.concatenate([views[chunk], np.repeat(views[-1:], pad, axis=0)])
+            p = np.concatenate(
+                [projections[chunk], np.repeat(projections[-1:], pad, axis=0)]
+            )
+            with _memory(what, hint):
+                frame = frames(v, p)
+                radiance = np.asarray(frame.radiance[:count])
+                mask = np.asarray(frame.mask[:count])
+            for k in range(count):
+                index = chunk.start + k
+                image, pixel_type = _checked_frame(
+                    radiance[k], mask[k], index, args, tally
                 )
-                jio.write_png(path, np.asarray(codes) / 255.0)
-        _progress(chunk.stop, args.views, start, stream)
+                _write(paths[index], staged[index], image, args, pixel_type)
+            progress.update(chunk.stop)
+        # Every view rendered and passed: only now is anything replaced.
+        for source, path in zip(staged, paths, strict=True):
+            _publish(source, path)
+    finally:
+        progress.close()
+        for source in staged:
+            source.unlink(missing_ok=True)
+    _report(tally, args, stream)
     return paths
 
 
@@ -319,18 +711,30 @@ def main(argv: Sequence[str] | None = None, *, stream: Any = None) -> int:
 
     Args:
         argv: Arguments (default ``sys.argv[1:]``).
-        stream: Where progress goes (default ``sys.stderr``).
+        stream: Where progress, warnings and errors go (default ``sys.stderr``).
 
     Returns:
         The exit status: 0, or 2 after a one-line ``error:`` message.
     """
     out = sys.stderr if stream is None else stream
-    args = _parser().parse_args(argv)
+    args = None
     try:
+        args = _parser().parse_args(argv)
         _compilation_cache(args, out)
         paths = _render(args, out)
-    except _UsageError as error:
-        out.write(f"error: {error}\n")
+    except _CommandError as error:
+        out.write(f"error: {_one_line(str(error))}\n")
+        return 2
+    except Exception as error:
+        if args is None or args.traceback:
+            raise
+        if _is_out_of_memory(error):
+            out.write(f"error: {_out_of_memory(error, '', 'try a smaller --size')}\n")
+            return 2
+        out.write(
+            f"error: {type(error).__name__}: {_one_line(str(error))} (unexpected; "
+            "--traceback shows where)\n"
+        )
         return 2
     where = paths[0] if len(paths) == 1 else f"{paths[0]} ... {paths[-1].name}"
     out.write(f"wrote {where}\n")
