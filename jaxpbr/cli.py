@@ -68,6 +68,7 @@ import numpy as np
 
 from jaxpbr import compilation, envmap, gltf, tonemap
 from jaxpbr import io as jio
+from jaxpbr._math import MAX_RESOLUTION
 from jaxpbr.raster import deferred
 
 __all__ = ["DEMO_SCENE", "main"]
@@ -83,15 +84,12 @@ _ENVIRONMENT = (
 _VIEWS_PER_BATCH = 4
 _BAR_WIDTH = 30
 
-# Largest image or shadow map side. Window coordinates are float32 (24-bit
-# significand): below 2^15 they are spaced at most 2^-9 pixel apart, finer than
-# the 8 bits of sub-pixel precision Direct3D 11 requires of hardware rasterisers
-# (D3D11_SUBPIXEL_FRACTIONAL_BIT_COUNT) over viewports of at most 32767 pixels
-# (D3D11_VIEWPORT_BOUNDS_MAX). It also keeps the rasteriser's int32 pixel index,
-# row * width + column (one slot past the last pixel), below 2^31: 2^30 + 1 at
-# most. There is no separate pixel-count limit: memory runs out first, and is
+# Largest image or shadow map side: the rasteriser's. Float32 window coordinates
+# below 2^15 are spaced at most 2^-9 pixel apart, finer than the 8 sub-pixel bits
+# Direct3D 11 requires of hardware rasterisers over viewports of at most 32767
+# pixels. There is no separate pixel-count limit: memory runs out first, and is
 # reported as such.
-_MAX_SIDE = 1 << 15
+_MAX_SIDE = MAX_RESOLUTION
 
 # Largest |--exposure|, in stops. The exposure scales radiance r by 2^EV before
 # tone mapping; for |EV| <= 64, 2^EV r is a finite float32 for every r below 2^64
