@@ -62,8 +62,8 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from jaxpbr import brdf, envmap, gltf, ibl, ltc
 from jaxpbr._math import (
     check_resolution,
+    cross,
     dot,
-    inverse_4x4,
     safe_normalize,
     squared_norm,
 )
@@ -763,11 +763,15 @@ def camera_rays(
 ) -> Float[Array, "*batch height width 3"]:
     r"""Unit world-space direction of the ray through each pixel centre.
 
-    The pixel centre's NDC point unprojected at the near and far planes,
-    :math:`d = \widehat{x_f - x_n}` with :math:`x = (VP)^{-1} (X, Y, \mp 1, 1)`
-    divided by ``w`` (the conventions of :mod:`jaxpbr.raster`); the same for
-    perspective and orthographic cameras. ``-d`` is the ``v`` of
-    :func:`shade_gbuffer`, and ``d`` the direction the background is seen in.
+    The direction :math:`d` whose clip coordinates :math:`c = M d` (:math:`M` the
+    upper-left 4 x 3 block of ``view_projection``: directions have ``w = 0``)
+    project to the pixel centre's NDC :math:`(X, Y)`: :math:`c_x = X c_w` and
+    :math:`c_y = Y c_w`, so :math:`d \propto (m_0 - X m_3) \times (m_1 - Y m_3)`
+    with :math:`m_i` the rows of :math:`M`, signed to point to increasing depth
+    (:math:`m_2 \cdot d > 0`). The same for perspective and orthographic cameras
+    (the conventions of :mod:`jaxpbr.raster`), and free of the translation and of
+    the near and far planes, so it holds at any scene scale. ``-d`` is the ``v``
+    of :func:`shade_gbuffer`, and ``d`` the direction the background is seen in.
 
     Args:
         view_projection: ``projection @ view`` (world to clip space).
@@ -785,18 +789,18 @@ def camera_rays(
     """
     height, width = check_resolution(resolution)
     vp = jnp.asarray(view_projection)
-    inverse = inverse_4x4(vp)
     xs = (jnp.arange(width, dtype=vp.dtype) + 0.5) / width * 2.0 - 1.0
     ys = 1.0 - (jnp.arange(height, dtype=vp.dtype) + 0.5) / height * 2.0
-    gx, gy = jnp.meshgrid(xs, ys)
-    ones = jnp.ones_like(gx)
-
-    def unproject(z: float) -> Array:
-        ndc = jnp.stack([gx, gy, z * ones, ones], axis=-1)  # (h, w, 4)
-        world = jnp.einsum("...ij,hwj->...hwi", inverse, ndc)
-        return world[..., :3] / world[..., 3:]
-
-    return safe_normalize(unproject(1.0) - unproject(-1.0))
+    rows = vp[..., None, None, :, :3]  # (*batch, 1, 1, 4, 3)
+    lead = (1,) * (vp.ndim - 2)
+    x = xs.reshape(*lead, 1, width, 1)
+    y = ys.reshape(*lead, height, 1, 1)
+    a = rows[..., 0, :] - x * rows[..., 3, :]  # (*batch, 1, width, 3)
+    b = rows[..., 1, :] - y * rows[..., 3, :]  # (*batch, height, 1, 3)
+    a, b = jnp.broadcast_arrays(a, b)
+    d = safe_normalize(cross(a, b))
+    forward = dot(d, jnp.broadcast_to(rows[..., 2, :], d.shape)) >= 0
+    return jnp.where(forward[..., None], d, -d)
 
 
 def scene_bounds(
