@@ -1,0 +1,179 @@
+"""Random arrays through the public entry points: clear errors or sound results.
+
+What each entry point guarantees for any array (docs/error_handling.md): a wrong
+shape or dtype is a ``ValueError`` (or, under the suite's jaxtyping hook, the
+hook's ``TypeError``) naming the argument; otherwise the result has the documented
+shape, NaN in an input shows as NaN where that input is used (never as a
+plausible number), and finite inputs give finite results. The strategies mix
+ordinary values with the edges: zero, tiny and huge magnitudes, negative ``w``,
+NaN and infinities. Shapes come from short fixed lists so that the examples share
+compiled programs. ``JAXPBR_FUZZ_EXAMPLES`` sets the number of examples (default
+40 each); under ``CI`` they are derandomised (``tests/conftest.py``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import hypothesis
+import hypothesis.extra.numpy as hnp
+import hypothesis.strategies as st
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxpbr import color, exposure, raster
+
+FUZZ_EXAMPLES = int(os.environ.get("JAXPBR_FUZZ_EXAMPLES", "40"))
+SETTINGS = hypothesis.settings(max_examples=FUZZ_EXAMPLES)
+
+# Values at the edges of float32 (its smallest normal and largest finite ones
+# included), rounded to float32.
+EDGE_VALUES = [
+    float(np.float32(v))
+    for v in (0.0, -0.0, 1e-30, -1e-30, 2e-38, 1e30, -1e30, 3e38, -3e38)
+]
+NON_FINITE = [np.nan, np.inf, -np.inf]
+
+
+def floats(*, non_finite: bool, width: int = 32) -> st.SearchStrategy[float]:
+    """Ordinary floats, mixed with edge values (and NaN and infinities)."""
+    edges = EDGE_VALUES + (NON_FINITE if non_finite else [])
+    return st.one_of(
+        st.floats(-4.0, 4.0, width=width),
+        st.sampled_from(edges),
+    )
+
+
+def arrays(shape: tuple[int, ...], *, non_finite: bool) -> st.SearchStrategy:
+    return hnp.arrays(np.float32, shape, elements=floats(non_finite=non_finite))
+
+
+REFUSED = (ValueError, TypeError)
+
+
+# ----------------------------------------------------------------------------------
+# Colour and exposure: elementwise, NaN stays NaN
+
+
+@SETTINGS
+@hypothesis.given(
+    x=st.sampled_from([(), (5,), (2, 3)]).flatmap(lambda s: arrays(s, non_finite=True)),
+    which=st.sampled_from(["srgb_encode", "srgb_decode", "exposure_compensation"]),
+)
+def test_elementwise_curves_keep_shape_and_nan(x: np.ndarray, which: str) -> None:
+    fn = {
+        "srgb_encode": color.srgb_encode,
+        "srgb_decode": color.srgb_decode,
+        "exposure_compensation": exposure.exposure_compensation,
+    }[which]
+    y = np.asarray(fn(jnp.asarray(x)))
+    assert y.shape == x.shape and y.dtype == np.float32
+    np.testing.assert_array_equal(np.isnan(y), np.isnan(x))
+
+
+@SETTINGS
+@hypothesis.given(
+    rgb=st.sampled_from([(3,), (4, 3), (2, 2, 3)]).flatmap(
+        lambda s: arrays(s, non_finite=True)
+    ),
+)
+def test_luminance_is_nan_exactly_where_a_channel_is(rgb: np.ndarray) -> None:
+    y = np.asarray(color.luminance(jnp.asarray(rgb)))
+    assert y.shape == rgb.shape[:-1]
+    # Opposite infinities in one pixel make NaN too (inf - inf).
+    mixed = np.isposinf(rgb).any(-1) & np.isneginf(rgb).any(-1)
+    np.testing.assert_array_equal(np.isnan(y), np.isnan(rgb).any(-1) | mixed)
+    ordinary = np.isfinite(rgb).all(-1) & (np.abs(rgb) < 1e30).all(-1)
+    assert np.isfinite(y[ordinary]).all()
+
+
+@SETTINGS
+@hypothesis.given(
+    shape=st.sampled_from([(2,), (3, 2), (4, 4), (1, 1, 2)]),
+)
+def test_luminance_refuses_other_channel_counts(shape: tuple[int, ...]) -> None:
+    with pytest.raises(REFUSED, match=r"rgb|3"):
+        color.luminance(jnp.ones(shape, jnp.float32))
+
+
+# ----------------------------------------------------------------------------------
+# The rasteriser
+
+
+TRIANGLES = np.array([[0, 1, 2], [2, 1, 3], [3, 4, 5], [0, 4, 2]], np.int32)
+RESOLUTIONS = [(4, 4), (3, 5)]
+
+
+def _clip_vertices() -> st.SearchStrategy[np.ndarray]:
+    """Six clip-space vertices: on screen, off screen, behind the eye, broken."""
+    ordinary = hnp.arrays(
+        np.float32,
+        (6, 4),
+        elements=st.floats(-2.0, 2.0, width=32),
+    )
+    scale = st.sampled_from([1.0, 1e-30, 1e30, 2.0**-100, 2.0**100])
+    broken = st.lists(
+        st.tuples(
+            st.integers(0, 5), st.integers(0, 3), st.sampled_from([*NON_FINITE, 0.0])
+        ),
+        max_size=3,
+    )
+
+    def build(v: np.ndarray, s: float, edits: list) -> np.ndarray:
+        v = v.copy()
+        v[:, 3] = np.where(np.abs(v[:, 3]) < 0.05, 1.0, v[:, 3])  # mostly w != 0
+        v = (v * np.float32(s)).astype(np.float32)
+        for i, j, value in edits:
+            v[i, j] = value
+        return v
+
+    return st.builds(build, ordinary, scale, broken)
+
+
+@SETTINGS
+@hypothesis.given(
+    clip=_clip_vertices(),
+    resolution=st.sampled_from(RESOLUTIONS),
+    cull=st.booleans(),
+)
+def test_rasterize_gives_a_sound_visibility_buffer(
+    clip: np.ndarray, resolution: tuple[int, int], cull: bool
+) -> None:
+    vis = raster.rasterize(
+        jnp.asarray(clip), TRIANGLES, resolution=resolution, cull_backfaces=cull
+    )
+    tid = np.asarray(vis.triangle_id)
+    bary = np.asarray(vis.barycentrics)
+    depth = np.asarray(vis.depth)
+    assert tid.shape == resolution and bary.shape == (*resolution, 3)
+    assert ((tid >= -1) & (tid < TRIANGLES.shape[0])).all()
+    for leaf in (
+        bary,
+        np.asarray(vis.barycentrics_dx),
+        np.asarray(vis.barycentrics_dy),
+    ):
+        assert np.isfinite(leaf).all()
+    covered = tid >= 0
+    # A triangle with a non-finite vertex is never drawn.
+    broken = ~np.isfinite(clip[TRIANGLES]).all(axis=(1, 2))
+    assert not broken[tid[covered]].any()
+    np.testing.assert_allclose(bary[covered].sum(-1), 1.0, atol=1e-4)
+    assert (bary[covered] >= -1e-4).all()
+    assert np.isfinite(depth).all()
+    assert ((depth[covered] >= -1e-6) & (depth[covered] <= 1.0 + 1e-6)).all()
+    assert (depth[~covered] == 0.0).all() and (bary[~covered] == 0.0).all()
+
+
+@SETTINGS
+@hypothesis.given(
+    shape=st.sampled_from([(6,), (6, 3), (6, 5), (2, 6, 2)]),
+    tri_dtype=st.sampled_from([np.int32, np.int64, np.float32]),
+    tri_shape=st.sampled_from([(4, 3), (4, 2), (12,)]),
+)
+def test_rasterize_refuses_wrong_shapes_and_dtypes(
+    shape: tuple[int, ...], tri_dtype: type, tri_shape: tuple[int, ...]
+) -> None:
+    tris = np.resize(TRIANGLES.ravel(), tri_shape).astype(tri_dtype)
+    with pytest.raises(REFUSED, match=r"clip_positions|triangles|int32"):
+        raster.rasterize(jnp.ones(shape, jnp.float32), tris, resolution=(4, 4))
