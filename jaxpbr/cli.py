@@ -12,20 +12,20 @@ Every failure is reported in one line, ``error: ...`` with a hint where there is
 one, and exit status 2 (``--traceback`` shows the Python traceback of an unexpected
 one). Checked before rendering: the options (``--exposure`` finite and within
 ``[-64, 64]`` stops, ``--size`` and ``--shadow-size`` at most 32768 pixels a side),
-the output paths (no directory, in a folder that exists, or can be created, and
-can be written in), the asset (loaded by :func:`jaxpbr.gltf.load_gltf`, with a
-triangle of non-zero area; its loader's warnings become ``warning:`` lines) and the
-environment map (at least 5 x 10 texels). Checked after: a view with NaN or
-infinite pixels is an error, unless ``--allow-non-finite`` has them written black
-with a ``warning:``; a view that no geometry covers gives a ``warning:``. An
-out-of-memory error, XLA's ``RESOURCE_EXHAUSTED`` or Python's ``MemoryError``,
-names what did not fit and the option that makes it smaller (``--size``,
-``--views-per-batch``, ``--shadow-size``). Each file is first written to a hidden
-file beside its destination (``.NAME.PID.partial.png``); these replace the
-destinations only once every view has rendered and passed, and a failed run
-removes them, leaving what was there. ``--exr-pixel-type`` chooses half or float
-EXR channels; by default half, or float (with a ``note:``) when a value exceeds
-65504, the largest half. ``docs/error_handling.md`` lists the checks.
+the output paths (no directory, in a folder that exists, or can be created, and can
+be written in), the asset (loaded by :func:`jaxpbr.gltf.load_gltf`, with a triangle
+of non-zero area and coordinates of at most 1e18; its loader's warnings become
+``warning:`` lines) and the environment map (at least 5 x 10 texels). Checked after:
+a view with NaN or infinite pixels is an error, unless ``--allow-non-finite`` has
+them written black with a ``warning:``; a view that no geometry covers gives a
+``warning:``. An out-of-memory error, XLA's ``RESOURCE_EXHAUSTED`` or Python's
+``MemoryError``, names what did not fit and the option that makes it smaller
+(``--size``, ``--views-per-batch``, ``--shadow-size``). Each file is first written
+to a hidden file beside its destination (``.NAME.PID.partial.png``); these replace
+the destinations only once every view has rendered and passed, and a failed run
+removes them, leaving what was there. ``--exr-pixel-type`` chooses half or float EXR
+channels; by default half, or float (with a ``note:``) when a value exceeds 65504,
+the largest half. ``docs/error_handling.md`` lists the checks.
 
 Compiled programs are kept in JAX's persistent compilation cache
 (:func:`jaxpbr.enable_compilation_cache`), so that a second run skips most of the
@@ -109,6 +109,11 @@ _MIN_ENV_HEIGHT = math.isqrt(_ENV_LIGHTS // 2) + 1
 # half EXR stores.
 _HALF_MAX = 65504.0
 _EXR_PIXEL_TYPES = ("auto", "half", "float")
+
+# Largest world coordinate of an asset: squared distances between its points,
+# at most 3 (2e18)^2 = 1.2e37, stay finite in float32 (3.4e38), as do the
+# view and projection matrices of a camera that frames it.
+_MAX_COORDINATE = 1e18
 
 # Triangles whose area is computed at once when checking that the asset has one
 # of non-zero area (float64 corners: 72 bytes a triangle).
@@ -396,8 +401,20 @@ def _load_scene(args: argparse.Namespace, stream: Any) -> tuple[gltf.Scene, str]
                 scene = gltf.load_gltf(args.asset)
     except (OSError, ValueError) as error:
         raise _CommandError(_one_line(str(error))) from None
+    _check_extent(scene, name)
     _check_area(scene, name)
     return scene, name
+
+
+def _check_extent(scene: gltf.Scene, name: str) -> None:
+    """Refuses a scene with coordinates beyond float32's range for distances."""
+    largest = float(np.max(np.abs(np.asarray(scene.positions, np.float64))))
+    if largest > _MAX_COORDINATE:
+        raise _CommandError(
+            f"{name}: a coordinate of {largest:.3g} is beyond the renderer's range "
+            f"of {_MAX_COORDINATE:g} world units (float32 squared distances "
+            "overflow); scale the asset down"
+        )
 
 
 def _check_area(scene: gltf.Scene, name: str) -> None:

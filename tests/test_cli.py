@@ -262,8 +262,8 @@ def test_too_small_environment_maps_are_refused(monkeypatch, stub_render, tmp_pa
 
 def test_assets_with_nothing_to_draw_are_refused(no_render, tmp_path):
     flat = write_quad_asset(tmp_path, "flat.gltf", [{"scale": [0, 0, 0]}])
-    # At x = 1e20 the corners' x, 1e20 +- 1, are one float32: a line in z.
-    far = write_quad_asset(tmp_path, "far.gltf", [{"translation": [1e20, 0, 0]}])
+    # At x = 1e17 the corners' x, 1e17 +- 1, are one float32: a line in z.
+    far = write_quad_asset(tmp_path, "far.gltf", [{"translation": [1e17, 0, 0]}])
     for asset in (flat, far):
         assert_one_line_error(
             *run(*STUB, str(asset)), f"{asset}: all 2 triangles have zero area"
@@ -277,6 +277,14 @@ def test_assets_with_nothing_to_draw_are_refused(no_render, tmp_path):
     status, log = run(*STUB, str(lines))
     assert_one_line_error(status, log, "no triangles to render")
     assert "warning: " in log and "LINES primitives" in log
+
+
+def test_assets_beyond_float32_distances_are_refused(no_render, tmp_path):
+    big = write_quad_asset(tmp_path, "big.gltf", [{"scale": [1e20, 1e20, 1e20]}])
+    assert_one_line_error(
+        *run(*STUB, str(big)),
+        f"{big}: a coordinate of 1e+20 is beyond the renderer's range of 1e+18",
+    )
 
 
 XLA_OUT_OF_MEMORY = (
@@ -377,10 +385,10 @@ def test_a_write_error_is_one_line(monkeypatch, stub_render, tmp_path):
 
 
 def test_an_empty_frame_is_a_warning(tmp_path):
-    # A quad at the origin and another at x = 1e20: the turntable frames both, and
+    # A quad at the origin and another at x = 1e17: the turntable frames both, and
     # the near one is far below a pixel (the far one has no area in float32).
     asset = write_quad_asset(
-        tmp_path, "apart.gltf", [{}, {"translation": [1e20, 0, 0]}]
+        tmp_path, "apart.gltf", [{}, {"translation": [1e17, 0, 0]}]
     )
     out = tmp_path / "x.png"
     status, log = run("--size", "8x8", "--env", "none", str(asset), "-o", str(out))
