@@ -376,7 +376,8 @@ def convert_rgb(
         Linear values in ``target``, same shape and dtype.
 
     Raises:
-        ValueError: If a name is not a key of :data:`COLOR_SPACES`.
+        ValueError: If a name is not a key of :data:`COLOR_SPACES`, or the last
+            axis of ``rgb`` is not 3.
 
     References:
         See :func:`conversion_matrix`.
@@ -387,9 +388,18 @@ def convert_rgb(
         [0.6274, 0.0691, 0.0164]
     """
     matrix = conversion_matrix(source=source, target=target)
+    rgb = _three_channels(rgb, "rgb")
     if source == target:
-        return jnp.asarray(rgb)
+        return rgb
     return _apply_matrix(matrix, rgb)
+
+
+def _three_channels(x: ArrayLike, name: str) -> Array:
+    """``x`` as an array with 3 channels on its last axis, or a ValueError."""
+    x = jnp.asarray(x)
+    if x.ndim < 1 or x.shape[-1] != 3:
+        raise ValueError(f"{name} must have 3 channels on its last axis, got {x.shape}")
+    return x
 
 
 def rgb_to_xyz(
@@ -443,7 +453,7 @@ def xyz_to_rgb(
         >>> [round(float(v), 4) for v in xyz_to_rgb(white, target="acescg")]
         [1.0, 1.0, 1.0]
     """
-    return convert_rgb(xyz, source="xyz", target=target)
+    return convert_rgb(_three_channels(xyz, "xyz"), source="xyz", target=target)
 
 
 def luminance(rgb: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch"]:
@@ -460,6 +470,9 @@ def luminance(rgb: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch"]:
     Returns:
         Luminance, the input's shape without its last axis, same dtype.
 
+    Raises:
+        ValueError: If the last axis of ``rgb`` is not 3.
+
     References:
         ITU-R BT.709-6, "Parameter values for the HDTV standards for production and
         international programme exchange", 2015; IEC 61966-2-1:1999.
@@ -469,7 +482,7 @@ def luminance(rgb: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch"]:
         0.7152
     """
     weights = _to_xyz("rec709")[1]
-    x = jnp.asarray(rgb)
+    x = _three_channels(rgb, "rgb")
     return (
         float(weights[0]) * x[..., 0]
         + float(weights[1]) * x[..., 1]

@@ -1,8 +1,9 @@
 """Random arrays through the public entry points: clear errors or sound results.
 
 What each entry point guarantees for any array (docs/error_handling.md): a wrong
-shape or dtype is a ``ValueError`` (or, under the suite's jaxtyping hook, the
-hook's ``TypeError``) naming the argument; otherwise the result has the documented
+shape or dtype is a ``ValueError`` naming the argument (the refusals are checked
+on the function itself, ``inspect.unwrap``-ped from the suite's jaxtyping hook,
+which would raise its own ``TypeError`` first); otherwise the result has the documented
 shape, NaN in an input shows as NaN where that input is used (never as a
 plausible number), and finite inputs give finite results. The strategies mix
 ordinary values with the edges: zero, tiny and huge magnitudes, negative ``w``,
@@ -13,6 +14,7 @@ compiled programs. ``JAXPBR_FUZZ_EXAMPLES`` sets the number of examples (default
 
 from __future__ import annotations
 
+import inspect
 import os
 
 import hypothesis
@@ -49,7 +51,9 @@ def arrays(shape: tuple[int, ...], *, non_finite: bool) -> st.SearchStrategy:
     return hnp.arrays(np.float32, shape, elements=floats(non_finite=non_finite))
 
 
-REFUSED = (ValueError, TypeError)
+def unhooked(fn):
+    """The function itself, without the test suite's jaxtyping wrapper."""
+    return inspect.unwrap(fn)
 
 
 # ----------------------------------------------------------------------------------
@@ -92,9 +96,14 @@ def test_luminance_is_nan_exactly_where_a_channel_is(rgb: np.ndarray) -> None:
 @hypothesis.given(
     shape=st.sampled_from([(2,), (3, 2), (4, 4), (1, 1, 2)]),
 )
-def test_luminance_refuses_other_channel_counts(shape: tuple[int, ...]) -> None:
-    with pytest.raises(REFUSED, match=r"rgb|3"):
-        color.luminance(jnp.ones(shape, jnp.float32))
+def test_colour_refuses_other_channel_counts(shape: tuple[int, ...]) -> None:
+    x = jnp.ones(shape, jnp.float32)
+    with pytest.raises(ValueError, match=r"^rgb must have 3 channels"):
+        unhooked(color.luminance)(x)
+    with pytest.raises(ValueError, match=r"^rgb must have 3 channels"):
+        unhooked(color.convert_rgb)(x, target="rec2020")
+    with pytest.raises(ValueError, match=r"^xyz must have 3 channels"):
+        unhooked(color.xyz_to_rgb)(x)
 
 
 # ----------------------------------------------------------------------------------
@@ -175,5 +184,7 @@ def test_rasterize_refuses_wrong_shapes_and_dtypes(
     shape: tuple[int, ...], tri_dtype: type, tri_shape: tuple[int, ...]
 ) -> None:
     tris = np.resize(TRIANGLES.ravel(), tri_shape).astype(tri_dtype)
-    with pytest.raises(REFUSED, match=r"clip_positions|triangles|int32"):
-        raster.rasterize(jnp.ones(shape, jnp.float32), tris, resolution=(4, 4))
+    with pytest.raises(ValueError, match=r"^(clip_positions|triangles) must"):
+        unhooked(raster.rasterize)(
+            jnp.ones(shape, jnp.float32), tris, resolution=(4, 4)
+        )
