@@ -9,15 +9,31 @@ already multiplied by the exposure, and returns **linear display-referred RGB**
 
 Curves that bake a display gamma into their fit (Hejl/Burgess-Dawson, AgX's
 sigmoid) are linearised with the power 2.2 their sources use, so that every entry
-of :data:`TONEMAPPERS` composes with the sRGB encode the same way. Negative inputs
-(not physical light) are clamped to 0 first. The dtype follows the input (float32
-by default; float64 with x64 on); the published constants are keyword defaults.
+of :data:`TONEMAPPERS` composes with the sRGB encode the same way. The dtype
+follows the input (float32 by default; float64 with x64 on); the published
+constants are keyword defaults. The last axis must have size 3 (a ``ValueError``
+naming the argument and its shape otherwise, raised from the static shape, so
+also under ``jit``); :func:`tonemap` and :func:`display` also take RGBA, whose
+alpha bypasses the curve.
+
+Inputs outside the physical range. Negative values and ``-inf`` (not physical
+light) are clamped to 0. Values above ``16 / eps`` of the dtype (``1.3e8`` in
+float32, ``7.2e16`` in float64), ``+inf`` included, are clamped to it, where
+every curve has reached its limit at infinity to about an ulp: ``+inf`` and huge
+inputs give the curve's white, which is 1.0 for every curve but the AgX family,
+whose shoulder ends below it (``agx``: 0.961; ``agx_golden``: ``(1, 0.719, 0)``).
+NaN propagates: a NaN channel gives NaN in that channel of the output (and in the
+pixel's other channels for the curves that mix channels, ACES Hill and AgX), so
+that callers can count it; :func:`display`, whose integer codes cannot hold NaN,
+paints such pixels magenta instead.
 
 Gradient contract: every curve is differentiable almost everywhere with finite
-gradients, including at 0 and at very large inputs (``1e4``, ``1e6``). Gradients
-are zero where a curve clips (below 0, above its white point or ``[0, 1]`` range,
-below AgX's ``2^-10 * 0.18`` floor or above its ``2^6.5 * 0.18`` ceiling); every
-``pow``, ``log`` and division that could meet 0 uses the double-where pattern.
+gradients at every finite input, 0 and the dtype's largest included, and at
+``+-inf``. Gradients are zero where a curve clips (below 0, above its white point
+or ``[0, 1]`` range, below AgX's ``2^-10 * 0.18`` floor or above its ``2^6.5 *
+0.18`` ceiling, above ``16 / eps``); every ``pow``, ``log`` and division that
+could meet 0 uses the double-where pattern, and no intermediate overflows below
+``16 / eps``.
 
 Inverses: :func:`reinhard_inverse`, :func:`aces_narkowicz2016_inverse` and
 :func:`pbr_neutral_inverse` are closed form on the range of their curve.
@@ -72,12 +88,41 @@ _Matrix = tuple[
 # Private helpers
 
 
-def _rgb(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
+def _floating(x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
     """``x`` as a floating array (integers become the default float dtype)."""
     x = jnp.asarray(x)
     if not jnp.issubdtype(x.dtype, jnp.floating):
         x = x.astype(jnp.result_type(float))
     return x
+
+
+def _rgb(x: Float[ArrayLike, "*shape"], name: str = "x") -> Float[Array, "*batch 3"]:
+    """``x`` as a floating array whose last axis holds the three colour channels.
+
+    Shapes are static, so the check also runs under ``jit``. The input annotation
+    is loose so that this check, not a type checker, reports a wrong shape.
+    """
+    x = _floating(x)
+    if x.shape[-1:] != (3,):
+        raise ValueError(
+            f"{name} must have 3 (RGB) channels on its last axis, got shape {x.shape}"
+        )
+    return x
+
+
+def _split_alpha(
+    x: Float[ArrayLike, "*shape"], name: str
+) -> tuple[Float[Array, "*batch 3"], Float[Array, "*batch 1"] | None]:
+    """RGB and, for 4 channels, the alpha channel (``None`` for 3 channels)."""
+    x = _floating(x)
+    if x.shape[-1:] not in ((3,), (4,)):
+        raise ValueError(
+            f"{name} must have 3 (RGB) or 4 (RGBA) channels on its last axis, "
+            f"got shape {x.shape}"
+        )
+    if x.shape[-1] == 3:
+        return x, None
+    return x[..., :3], x[..., 3:]
 
 
 def _matmul3(m: _Matrix, x: Float[Array, "*batch 3"]) -> Float[Array, "*batch 3"]:
@@ -98,15 +143,44 @@ def _inverse(m: _Matrix) -> _Matrix:
 
 
 def _safe_pow(x: Float[Array, "*batch"], p: Scalar) -> Float[Array, "*batch"]:
-    """``max(x, 0) ** p`` with a finite gradient at and below 0 (double-where)."""
+    """``max(x, 0) ** p`` with a finite gradient at and below 0 (double-where).
+
+    NaN stays NaN (it fails ``x > 0`` but is not a non-positive number).
+    """
     positive = x > 0
     x_safe = jnp.where(positive, x, jnp.ones_like(x))
-    return jnp.where(positive, jnp.power(x_safe, p), jnp.zeros_like(x))
+    below = jnp.where(jnp.isnan(x), x, jnp.zeros_like(x))
+    return jnp.where(positive, jnp.power(x_safe, p), below)
 
 
-def _non_negative(x: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
-    """Negative light is not physical: clamp it to 0 before a curve."""
-    return jnp.maximum(x, 0.0)
+# Inputs above _SATURATION_ULPS / eps of their dtype (1.3e8 in float32, 7.2e16 in
+# float64) are evaluated there. Every curve has reached its limit at infinity by
+# then, to about one ulp: the unclipped ones approach it as L - k / x, with k = 1
+# for Reinhard, 0.43 for Hejl/Burgess-Dawson and 0.06 (grey) to 6.7 (a pure
+# primary) for PBR Neutral, so they are within 7 eps / 16 of L; the clipped and
+# log-encoded ones (ACES, Hable, Reinhard with a white point, AgX) are at their
+# white far below. Yet the curves' squares and products, and those of their
+# forward and reverse derivatives, stay far from overflow (in float32 the largest,
+# Narkowicz's denominator squared (c x^2)^2, is 2e33), so +inf and huge finite
+# inputs give finite values and gradients.
+_SATURATION_ULPS = 16.0
+
+
+def _saturation_input(dtype: jnp.dtype) -> float:
+    """The input of ``dtype`` above which a curve is evaluated as at infinity."""
+    return _SATURATION_ULPS / float(jnp.finfo(dtype).eps)
+
+
+def _scene_domain(x: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
+    """Clamp ``x`` to ``[0, 16 / eps]`` before a curve; NaN stays NaN.
+
+    Negative light is not physical and maps to 0; values above the saturation
+    input (+inf included) map to it, where the curve has reached its limit (see
+    ``_SATURATION_ULPS``). Selected with ``where``, so the gradient is exactly 0
+    outside and never NaN.
+    """
+    top = _saturation_input(x.dtype)
+    return jnp.where(x > top, top, jnp.maximum(x, 0.0))
 
 
 def _clip01(x: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
@@ -153,7 +227,7 @@ def reinhard(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
         >>> [round(float(v), 4) for v in reinhard(jnp.array([0.0, 1.0, 3.0]))]
         [0.0, 0.5, 0.75]
     """
-    x = _non_negative(_rgb(x))
+    x = _scene_domain(_rgb(x))
     return x / (1.0 + x)
 
 
@@ -179,7 +253,7 @@ def reinhard_inverse(y: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"
         >>> [round(float(v), 4) for v in reinhard_inverse(jnp.array([0.0, 0.5, 0.75]))]
         [0.0, 1.0, 3.0]
     """
-    y = _rgb(y)
+    y = _rgb(y, "y")
     y = jnp.clip(y, 0.0, _one_minus_ulp(y))
     return y / (1.0 - y)
 
@@ -212,7 +286,7 @@ def reinhard_extended(
         >>> [round(float(v), 4) for v in reinhard_extended(jnp.array([1.0, 2.0, 4.0]))]
         [0.5312, 0.75, 1.0]
     """
-    x = _non_negative(_rgb(x))
+    x = _scene_domain(_rgb(x))
     return jnp.minimum(x * (1.0 + x / (white_point * white_point)) / (1.0 + x), 1.0)
 
 
@@ -266,7 +340,7 @@ def aces_narkowicz2016(
         >>> round(float(aces_narkowicz2016(jnp.full(3, 0.18))[0]), 4)
         0.2669
     """
-    x = _non_negative(_rgb(x))
+    x = _scene_domain(_rgb(x))
     return _clip01(x * (a * x + b) / (x * (c * x + d) + e))
 
 
@@ -310,7 +384,7 @@ def aces_narkowicz2016_inverse(
         >>> round(float(aces_narkowicz2016_inverse(jnp.full(3, 0.2668))[0]), 4)
         0.18
     """
-    y = _clip01(_rgb(y))
+    y = _clip01(_rgb(y, "y"))
     A = a - c * y
     B = b - d * y
     root = jnp.sqrt(B * B + 4.0 * A * e * y)
@@ -365,7 +439,7 @@ def aces_hill2016(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
         >>> round(float(aces_hill2016(jnp.full(3, 0.18))[0]), 4)
         0.1056
     """
-    v = _matmul3(_HILL_INPUT, _non_negative(_rgb(x)))
+    v = _matmul3(_HILL_INPUT, _scene_domain(_rgb(x)))
     fit = (v * (v + 0.0245786) - 0.000090537) / (
         v * (0.983729 * v + 0.4329510) + 0.238081
     )
@@ -431,9 +505,10 @@ def hable(
     def h(v: Float[Array, "*shape"]) -> Float[Array, "*shape"]:
         return (v * (A * v + C * B) + D * E) / (v * (A * v + B) + D * F) - E / F
 
-    x = _non_negative(_rgb(x))
+    x = _scene_domain(_rgb(x))
     w = jnp.asarray(white_point, dtype=x.dtype)
-    return _clip01(h(jnp.asarray(exposure_bias * x)) / h(w))
+    # Clamped again after the bias, which may scale x past the saturation input.
+    return _clip01(h(_scene_domain(jnp.asarray(exposure_bias * x))) / h(w))
 
 
 # --------------------------------------------------------------------------------------
@@ -484,7 +559,7 @@ def pbr_neutral(
         >>> [round(float(v), 4) for v in pbr_neutral(jnp.array([0.5, 0.2, 0.1]))]
         [0.46, 0.16, 0.06]
     """
-    c = _non_negative(_rgb(x))
+    c = _scene_domain(_rgb(x))
     ks = _PBR_NEUTRAL_COMPRESSION_END - f90
     xm = jnp.min(c, axis=-1, keepdims=True)
     f = jnp.where(xm <= 2.0 * f90, xm - xm * xm / (4.0 * f90), f90)
@@ -538,7 +613,7 @@ def pbr_neutral_inverse(
         >>> [round(float(v), 4) for v in pbr_neutral_inverse(y)]
         [0.5, 0.2, 0.1]
     """
-    y = _rgb(y)
+    y = _rgb(y, "y")
     y = jnp.clip(y, 0.0, _one_minus_ulp(y))
     ks = _PBR_NEUTRAL_COMPRESSION_END - f90
     pn = jnp.max(y, axis=-1, keepdims=True)
@@ -557,7 +632,7 @@ def pbr_neutral_inverse(
     xm_toe = jnp.where(m > 0, jnp.sqrt(4.0 * f90 * m_safe), jnp.zeros_like(m))
     xm = jnp.where(toe, xm_toe, m + f90)
     f = jnp.where(toe, xm - xm * xm / (4.0 * f90), f90)
-    return _non_negative(c + f)
+    return _scene_domain(c + f)
 
 
 # --------------------------------------------------------------------------------------
@@ -598,7 +673,7 @@ def hejl_burgess_dawson(
         >>> round(float(hejl_burgess_dawson(jnp.full(3, 0.18))[0]), 4)
         0.2254
     """
-    c = _non_negative(_rgb(x) - black_offset)
+    c = _scene_domain(_rgb(x) - black_offset)
     encoded = c * (6.2 * c + 0.5) / (c * (6.2 * c + 1.7) + 0.06)
     return _safe_pow(encoded, display_gamma)
 
@@ -664,8 +739,8 @@ def _agx(
     x: Float[ArrayLike, "*batch 3"], look: Literal["none", "golden", "punchy"]
 ) -> Float[Array, "*batch 3"]:
     """AgX with one of Filament's looks; see :func:`agx`."""
-    v = _matmul3(_REC709_TO_REC2020, _non_negative(_rgb(x)))
-    v = _matmul3(_AGX_INSET, _non_negative(v))
+    v = _matmul3(_REC709_TO_REC2020, _scene_domain(_rgb(x)))
+    v = _matmul3(_AGX_INSET, _scene_domain(v))
     v = jnp.log2(jnp.maximum(v, _AGX_LOG_FLOOR))
     v = jnp.clip((v - _AGX_MIN_EV) / (_AGX_MAX_EV - _AGX_MIN_EV), 0.0, 1.0)
     s = jnp.zeros_like(v)
@@ -856,21 +931,22 @@ def default_params(method: str) -> dict[str, float]:
 
 
 def tonemap(
-    x: Float[ArrayLike, "*batch 3"],
+    x: Float[ArrayLike, "*batch channels"],
     *,
     method: str = "agx",
     params: Mapping[str, Scalar] | None = None,
-) -> Float[Array, "*batch 3"]:
+) -> Float[Array, "*batch channels"]:
     r"""Tone map with the curve named ``method`` from :data:`TONEMAPPERS`.
 
     .. math:: y = T_{method}(x;\ \mathrm{params})
 
     ``method`` is static (plain Python); under ``jax.jit`` close over it or mark it
     static. ``params`` may hold traced values (it is how :mod:`jaxpbr.fit` fits
-    a curve).
+    a curve). An alpha channel is not light: it bypasses the curve and is only
+    clipped to ``[0, 1]`` (gradient 1 inside, 0 outside).
 
     Args:
-        x: Linear Rec.709 RGB after exposure.
+        x: Linear Rec.709 RGB after exposure, 3 channels; or RGBA, 4 channels.
         method: A key of :data:`TONEMAPPERS`.
         params: Some or all keyword options of that curve (e.g. ``{"white_point":
             2.0}`` for ``"reinhard_extended"``; :func:`default_params` lists
@@ -878,11 +954,13 @@ def tonemap(
             published values.
 
     Returns:
-        Linear display-referred RGB, same shape and dtype.
+        Linear display-referred RGB (and alpha), same shape and dtype.
 
     Raises:
-        ValueError: If ``method`` is not a key of :data:`TONEMAPPERS`, or
-            ``params`` names an option the curve does not have.
+        ValueError: If ``method`` is not a key of :data:`TONEMAPPERS`,
+            ``params`` names an option the curve does not have, or the last axis
+            of ``x`` is not 3 or 4 (checked on the static shape, also under
+            ``jit``).
 
     Examples:
         >>> round(float(tonemap(jnp.full(3, 1.0), method="reinhard")[0]), 4)
@@ -891,6 +969,8 @@ def tonemap(
         ...             params={"white_point": 1.0})
         >>> round(float(y[0]), 4)
         1.0
+        >>> tonemap(jnp.array([1.0, 1.0, 1.0, 1.5]), method="reinhard").tolist()
+        [0.5, 0.5, 0.5, 1.0]
     """
     curve = _curve(method)
     params = {} if params is None else dict(params)
@@ -900,7 +980,11 @@ def tonemap(
             f"params has options {unknown} that tonemapper {method!r} does not take; "
             f"its options: {sorted(default_params(method))}"
         )
-    return curve(x, **params)
+    rgb, alpha = _split_alpha(x, "x")
+    y = curve(rgb, **params)
+    if alpha is None:
+        return y
+    return jnp.concatenate([y, _clip01(alpha)], axis=-1)
 
 
 # --------------------------------------------------------------------------------------
@@ -910,26 +994,40 @@ def tonemap(
 BIT_DEPTHS: dict[int, type[np.unsignedinteger]] = {8: np.uint8, 16: np.uint16}
 
 
+# The display colour of a pixel with a NaN channel, as fractions of the top code:
+# opaque magenta, the conventional "missing" colour of renderers, which a tone
+# mapped image cannot otherwise produce from grey or natural light and which no
+# integer code can leave unmarked the way NaN would.
+_NAN_CODES = (1.0, 0.0, 1.0, 1.0)
+
+
 def _display(
-    hdr: Float[ArrayLike, "*batch 3"],
-    noise: Float[Array, "*batch 3"] | None,
+    hdr: Float[ArrayLike, "*shape"],
+    key: PRNGKeyArray | None,
     *,
     exposure: Scalar,
     method: str,
     params: Mapping[str, Scalar] | None,
     bit_depth: int,
-) -> UInt[Array, "*batch 3"]:
+) -> UInt[Array, "*batch channels"]:
     if bit_depth not in BIT_DEPTHS:
         raise ValueError(
             f"bit_depth must be one of {sorted(BIT_DEPTHS)}, got {bit_depth!r}"
         )
-    x = _rgb(hdr)
+    rgb, alpha = _split_alpha(hdr, "hdr")
     if is_concrete(exposure) and not np.all(
         np.isfinite(exposure) & (np.asarray(exposure) >= 0)
     ):
         raise ValueError(f"exposure must be finite and >= 0, got {exposure!r}")
+    noise = None
+    if key is not None:
+        # Colour only: alpha is quantised without dither.
+        k1, k2 = jax.random.split(key)
+        noise = jax.random.uniform(k1, rgb.shape, rgb.dtype) - jax.random.uniform(
+            k2, rgb.shape, rgb.dtype
+        )
     return _display_program(
-        x, noise, exposure, params, method=method, bit_depth=bit_depth
+        rgb, alpha, noise, exposure, params, method=method, bit_depth=bit_depth
     )
 
 
@@ -938,7 +1036,8 @@ def _display(
 # compiled and run as a program of its own (and read and write the image again).
 @functools.partial(jax.jit, static_argnames=("method", "bit_depth"))
 def _display_program(
-    x: Array,
+    rgb: Array,
+    alpha: Array | None,
     noise: Array | None,
     exposure: Scalar,
     params: Mapping[str, Scalar] | None,
@@ -946,26 +1045,35 @@ def _display_program(
     method: str,
     bit_depth: int,
 ) -> Array:
-    encoded = color.srgb_encode(
-        _clip01(tonemap(exposure * x, method=method, params=params))
-    )
+    # 0 * inf is NaN: infinities become the largest finite value first, so that
+    # they stay black at exposure 0 and saturate at every positive exposure.
+    largest = float(jnp.finfo(rgb.dtype).max)
+    exposed = exposure * jnp.clip(rgb, -largest, largest)
+    encoded = color.srgb_encode(_clip01(tonemap(exposed, method=method, params=params)))
     top = float(2**bit_depth - 1)
     codes = encoded * top
     if noise is not None:
         codes = codes + noise
     # Clip after rounding so that dither noise never wraps a code around.
     codes = jnp.clip(jnp.round(codes), 0.0, top)
+    invalid = jnp.any(jnp.isnan(codes), axis=-1, keepdims=True)
+    if alpha is not None:
+        alpha_codes = jnp.round(_clip01(alpha) * top)
+        invalid = invalid | jnp.isnan(alpha_codes)
+        codes = jnp.concatenate([codes, alpha_codes], axis=-1)
+    flag = top * jnp.asarray(_NAN_CODES[: codes.shape[-1]], codes.dtype)
+    codes = jnp.where(invalid, jnp.broadcast_to(flag, codes.shape), codes)
     return codes.astype(BIT_DEPTHS[bit_depth])
 
 
 def display(
-    hdr: Float[ArrayLike, "*batch 3"],
+    hdr: Float[ArrayLike, "*batch channels"],
     *,
     exposure: Scalar = 1.0,
     method: str = "agx",
     params: Mapping[str, Scalar] | None = None,
     bit_depth: int = 8,
-) -> UInt[Array, "*batch 3"]:
+) -> UInt[Array, "*batch channels"]:
     r"""Linear HDR radiance to display code values: expose, tone map, encode, quantise.
 
     .. math:: c = \mathrm{round}\big((2^{b} - 1)\,
@@ -977,8 +1085,21 @@ def display(
     Write the result with :func:`jaxpbr.io.write_png` after dividing by
     ``2**bit_depth - 1``, or use it as an image directly.
 
+    Values outside the physical range display as follows. Negative values and
+    ``-inf`` are black (the curves clamp them to 0). ``+inf`` and huge finite
+    values are the curve's white, at every positive exposure (code ``2^b - 1``
+    in every channel for all curves but the AgX family, whose shoulder ends below
+    white: 251 for ``"agx"`` at 8 bits); at exposure 0 they are black. A pixel
+    with a NaN in any channel, colour or alpha, is **opaque magenta** (``(2^b -
+    1, 0, 2^b - 1)``, and alpha ``2^b - 1``): an integer code cannot carry NaN,
+    and black would hide it. To count such pixels, test the float input, or
+    :func:`tonemap`'s output, which keeps the NaN, with ``jnp.isnan``.
+
     Args:
-        hdr: Linear Rec.709 radiance (scene-referred, any non-negative scale).
+        hdr: Linear Rec.709 radiance (scene-referred, any non-negative scale),
+            3 channels; or RGBA, 4 channels, whose alpha is not exposed, tone
+            mapped or encoded: it is clipped to ``[0, 1]`` and quantised
+            linearly.
         exposure: Multiplier ``k >= 0`` applied first, e.g. from
             :func:`jaxpbr.exposure.exposure_from_ev100`.
         method: A key of :data:`TONEMAPPERS`.
@@ -986,11 +1107,13 @@ def display(
         bit_depth: 8 or 16 (static); the result's dtype is uint8 or uint16.
 
     Returns:
-        Display code values, sRGB-encoded, same shape as ``hdr``.
+        Display code values, sRGB-encoded (alpha linear), same shape as ``hdr``.
 
     Raises:
-        ValueError: If ``bit_depth`` is not 8 or 16, ``exposure`` is negative or
-            not finite, or ``method``/``params`` are unknown.
+        ValueError: If ``bit_depth`` is not 8 or 16, the last axis of ``hdr`` is
+            not 3 or 4 (a shape check, so also under ``jit``), a concrete
+            ``exposure`` is negative or not finite, or ``method``/``params`` are
+            unknown.
 
     Gradient contract:
         None: the result is integer. Differentiate :func:`tonemap` and
@@ -999,6 +1122,9 @@ def display(
     Examples:
         >>> display(jnp.array([0.0, 0.18, 100.0]), method="reinhard").tolist()
         [0, 109, 254]
+        >>> display(jnp.array([[jnp.inf] * 3, [-1.0] * 3, [jnp.nan, 0.0, 0.0]]),
+        ...         method="reinhard").tolist()
+        [[255, 255, 255], [0, 0, 0], [255, 0, 255]]
     """
     return _display(
         hdr, None, exposure=exposure, method=method, params=params, bit_depth=bit_depth
@@ -1007,13 +1133,13 @@ def display(
 
 def display_dithered(
     key: PRNGKeyArray,
-    hdr: Float[ArrayLike, "*batch 3"],
+    hdr: Float[ArrayLike, "*batch channels"],
     *,
     exposure: Scalar = 1.0,
     method: str = "agx",
     params: Mapping[str, Scalar] | None = None,
     bit_depth: int = 8,
-) -> UInt[Array, "*batch 3"]:
+) -> UInt[Array, "*batch channels"]:
     r""":func:`display` with triangular (TPDF) dither of one code value.
 
     .. math:: c = \mathrm{clip}\big(\mathrm{round}((2^{b} - 1)\,
@@ -1023,18 +1149,19 @@ def display_dithered(
     the expected code equals the unquantised value (no bias) and the error's
     variance does not depend on the signal (no banding that follows the image),
     which a uniform dither does not achieve (Lipshitz, Wannamaker, Vanderkooy
-    1992). Each channel of each pixel gets independent noise.
+    1992). Each colour channel of each pixel gets independent noise; alpha gets
+    none. Non-finite values and NaN display as in :func:`display`.
 
     Args:
         key: A PRNG key (the noise is reproducible for a given key).
-        hdr: Linear Rec.709 radiance.
+        hdr: Linear Rec.709 radiance, RGB or RGBA (see :func:`display`).
         exposure: Multiplier ``k >= 0`` applied first.
         method: A key of :data:`TONEMAPPERS`.
         params: Options of that curve (see :func:`tonemap`).
         bit_depth: 8 or 16 (static).
 
     Returns:
-        Display code values, sRGB-encoded, same shape as ``hdr``.
+        Display code values, sRGB-encoded (alpha linear), same shape as ``hdr``.
 
     Raises:
         ValueError: As :func:`display`.
@@ -1049,11 +1176,6 @@ def display_dithered(
         >>> round(float(codes.astype(float).mean()), 1)  # 108.87 unquantised
         108.9
     """
-    x = _rgb(hdr)
-    k1, k2 = jax.random.split(key)
-    noise = jax.random.uniform(k1, x.shape, x.dtype) - jax.random.uniform(
-        k2, x.shape, x.dtype
-    )
     return _display(
-        x, noise, exposure=exposure, method=method, params=params, bit_depth=bit_depth
+        hdr, key, exposure=exposure, method=method, params=params, bit_depth=bit_depth
     )

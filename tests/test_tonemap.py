@@ -8,6 +8,9 @@ is written next to each literal.
 from __future__ import annotations
 
 import functools
+import inspect
+import math
+import re
 from collections.abc import Callable
 
 import jax
@@ -521,3 +524,145 @@ def test_display_jit_and_vmap() -> None:
 def test_display_rejects_bad_arguments(kwargs: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         tonemap.display(jnp.ones((2, 3)), **kwargs)
+
+
+# --------------------------------------------------------------------------------------
+# Inputs outside the physical range, and channels
+
+# The curves whose shoulder ends below white (module docstring): their white is
+# their value at any grey past AgX's 2^6.5 * 0.18 = 16.3 ceiling, e.g. 1e4.
+AGX_FAMILY = [name for name in NAMES if name.startswith("agx")]
+
+
+def _every_curve(x: jax.Array) -> jax.Array:
+    """All curves at once, so that one program (one compilation) serves a test."""
+    return jnp.stack([tonemap.TONEMAPPERS[name](x) for name in NAMES])
+
+
+def test_huge_infinite_and_negative_inputs(float_dtype: type) -> None:
+    # Grey rows: 1e4 (past every shoulder), then 1e20, the dtype's largest and +inf
+    # (all above the saturation input 16 / eps: 1.3e8 in float32, 7.2e16 in
+    # float64), then 0, -1 and -inf; then a pure red, huge and infinite.
+    largest = float(np.finfo(float_dtype).max)
+    grey = [1e4, 1e20, largest, math.inf, 0.0, -1.0, -math.inf]
+    rows = [[v] * 3 for v in grey] + [[1e20, 0.0, 0.0], [math.inf, 0.0, 0.0]]
+    y = jax.jit(_every_curve)(jnp.asarray(rows, float_dtype))
+    assert y.dtype == float_dtype
+    y = np.asarray(y)
+    assert np.isfinite(y).all()
+    for i, name in enumerate(NAMES):
+        white = y[i, 0] if name in AGX_FAMILY else np.ones(3)
+        # +inf and huge values are the curve's white, exactly.
+        np.testing.assert_array_equal(y[i, 1:4], np.stack([white] * 3), err_msg=name)
+        # Negative light is black: as 0.
+        np.testing.assert_array_equal(y[i, 5:7], np.stack([y[i, 4]] * 2), err_msg=name)
+        np.testing.assert_array_equal(y[i, 8], y[i, 7], err_msg=name)
+
+
+def test_nan_propagates_through_every_curve() -> None:
+    nan = math.nan
+    x = jnp.asarray(
+        [[nan, nan, nan], [nan, 0.5, 0.5], [0.5, nan, 2.0], [0.5, 0.4, 0.3]]
+    )
+    y = np.asarray(jax.jit(_every_curve)(x))
+    nan_in = np.isnan(np.asarray(x))
+    for i, name in enumerate(NAMES):
+        assert np.isnan(y[i][nan_in]).all(), (name, y[i])
+        assert np.isfinite(y[i, 3]).all(), name
+
+
+def test_gradients_finite_for_huge_and_infinite_inputs(float_dtype: type) -> None:
+    # Around the saturation input 16 / eps, and beyond it up to +-inf; rows are
+    # independent, so each row's gradient is its own. Reverse and forward mode.
+    saturation = 16.0 / float(np.finfo(float_dtype).eps)
+    largest = float(np.finfo(float_dtype).max)
+    points = [1e6, 0.5 * saturation, saturation, 2.0 * saturation, 1e30, largest]
+    points += [math.inf, -math.inf]
+    x = jnp.asarray(
+        [row for v in points for row in ([v, v, v], [v, 0.5, 0.0])], float_dtype
+    )
+    curves = [tonemap.TONEMAPPERS[name] for name in NAMES]
+
+    def derivatives(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+        rev = [jax.grad(lambda v, f=f: jnp.sum(f(v)))(x) for f in curves]
+        fwd = [jax.jvp(f, (x,), (jnp.ones_like(x),))[1] for f in curves]
+        return jnp.stack(rev), jnp.stack(fwd)
+
+    rev, fwd = jax.jit(derivatives)(x)
+    for i, name in enumerate(NAMES):
+        assert np.isfinite(np.asarray(rev[i])).all(), (name, rev[i])
+        assert np.isfinite(np.asarray(fwd[i])).all(), (name, fwd[i])
+
+
+def test_display_saturates_infinity_and_paints_nan_magenta() -> None:
+    inf, nan = math.inf, math.nan
+    hdr = jnp.asarray(
+        [
+            [inf] * 3,
+            [1e30] * 3,
+            [-inf] * 3,
+            [-1.0] * 3,
+            [nan, 0.5, 0.5],
+            [0.5, 0.5, nan],
+        ]
+    )
+    # AgX's white is 251 (its 0.961 ceiling, sRGB-encoded); the others reach 255.
+    for method, white in (("reinhard", 255), ("aces_hill2016", 255), ("agx", 251)):
+        codes = tonemap.display(hdr, method=method).tolist()
+        magenta = [255, 0, 255]
+        assert codes == [[white] * 3] * 2 + [[0] * 3] * 2 + [magenta] * 2, method
+    # At exposure 0 infinity is black (0 * inf would be NaN).
+    assert tonemap.display(hdr[:2], exposure=0.0).tolist() == [[0, 0, 0]] * 2
+    # RGBA: NaN in colour or alpha makes the pixel opaque magenta, at 16 bits too.
+    rgba = jnp.asarray([[nan, 0.0, 0.0, 0.5], [0.0, 0.0, 0.0, nan], [inf] * 3 + [0.5]])
+    top = 65535
+    assert tonemap.display(rgba, method="reinhard", bit_depth=16).tolist() == [
+        [top, 0, top, top],
+        [top, 0, top, top],
+        [top, top, top, 32768],
+    ]
+
+
+def test_alpha_bypasses_the_curve() -> None:
+    rng = np.random.default_rng(6)
+    alpha = np.array([-0.5, 0.0, 0.3, 1.0, 2.0])
+    rgb = rng.lognormal(0.0, 2.0, (5, 3))
+    rgba = jnp.asarray(np.concatenate([rgb, alpha[:, None]], axis=-1), jnp.float32)
+    y = tonemap.tonemap(rgba, method="hable")
+    assert y.shape == rgba.shape
+    np.testing.assert_array_equal(y[:, :3], tonemap.hable(rgba[:, :3]))
+    np.testing.assert_array_equal(y[:, 3], np.clip(alpha, 0.0, 1.0).astype(np.float32))
+    codes = tonemap.display(rgba, method="hable", bit_depth=16)
+    assert codes.shape == rgba.shape
+    np.testing.assert_array_equal(
+        codes[:, :3], tonemap.display(rgba[:, :3], method="hable", bit_depth=16)
+    )
+    # Linear, not sRGB-encoded, and not exposed.
+    want = np.rint(np.clip(alpha, 0.0, 1.0) * 65535)
+    np.testing.assert_array_equal(np.asarray(codes[:, 3], np.float64), want)
+    # No dither on alpha.
+    dithered = tonemap.display_dithered(
+        jax.random.key(3), rgba, exposure=4.0, method="hable", bit_depth=16
+    )
+    np.testing.assert_array_equal(dithered[:, 3], codes[:, 3])
+
+
+@pytest.mark.parametrize("shape", [(2,), (4, 5), ()], ids=["2", "5", "scalar"])
+def test_channel_count_is_checked(shape: tuple[int, ...]) -> None:
+    x = jnp.ones(shape)
+    got = re.escape(f"got shape {shape}")
+    rgba = rf"3 \(RGB\) or 4 \(RGBA\) channels on its last axis, {got}"
+    for function, arg in ((tonemap.display, "hdr"), (tonemap.tonemap, "x")):
+        raw = inspect.unwrap(function)  # without the suite's jaxtyping checks
+        with pytest.raises(ValueError, match=f"{arg} must have {rgba}"):
+            raw(x)
+        # Shapes are static: the check runs under jit too.
+        with pytest.raises(ValueError, match=f"{arg} must have {rgba}"):
+            jax.jit(raw)(x)
+        # The annotation rejects a scalar first under the jaxtyping hook.
+        with pytest.raises((ValueError, TypeError), match=f"parameter '{arg}'|{rgba}"):
+            function(x)
+    # The curves themselves take exactly 3 channels.
+    for function, arg in ((tonemap.reinhard, "x"), (tonemap.reinhard_inverse, "y")):
+        with pytest.raises(ValueError, match=rf"{arg} must have 3 \(RGB\) channels"):
+            inspect.unwrap(function)(jnp.ones(4))
