@@ -9,6 +9,12 @@ Matrices act on column vectors, :math:`p_\text{clip} = P\,V\,p_\text{world}`, an
 stored row-major (``m[..., row, column]``). The window conventions (pixel centres,
 row 0 at the top) are stated once in :mod:`jaxpbr.raster`.
 
+Arguments are checked where they can be: concrete ones (NumPy or JAX arrays,
+Python numbers) outside a constructor's domain raise ``ValueError`` naming the
+argument and its range. Traced ones (under ``jit``, ``vmap`` or ``grad``) cannot
+be inspected; for them each constructor documents the finite matrix it returns
+instead (a fallback camera), whose gradients are finite too.
+
 References:
     Segal, Akeley. "The OpenGL Graphics System: A Specification (Version 4.6
     Core Profile)", Khronos, 2019, section 13.6 (coordinate transformations).
@@ -21,8 +27,12 @@ References:
 
 from __future__ import annotations
 
+import math
+
+import jax
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 from jaxpbr import _math
 
@@ -42,8 +52,86 @@ __all__ = [
 _SERIES_THETA_SQUARED = 1e-4
 
 
+# look_at treats up as parallel to the view direction f when the sine of their
+# angle is at most this many machine epsilons: f carries about one eps of
+# rounding per component from its normalisation, so below a few eps the side
+# vector f x up is rounding noise, and its direction with it.
+_PARALLEL_ULPS = 16.0
+
+# perspective clamps the vertical field of view to [_MIN_FOV, pi - _MIN_FOV]
+# radians. At 1e-6 rad (0.2 arcseconds, far narrower than any real lens) the
+# focal factor cot(fov / 2) is 2e6 and its derivative 2e12, finite in float32;
+# pi - 1e-6 is distinct from pi in float32, whose spacing there is 2.4e-7, so the
+# factor stays positive (tan(5e-7) = 5e-7) and the matrix invertible.
+_MIN_FOV = 1e-6
+
+# perspective clamps the aspect ratio to [_MIN_ASPECT, 1 / _MIN_ASPECT]: a
+# million to one is beyond any image, and keeps cot(fov / 2) / aspect (at most
+# 2e12) and its derivative finite in float32.
+_MIN_ASPECT = 1e-6
+
+# far / near of perspective's fallback depth range (a power of two, so that the
+# fallback planes are exact): 1024 is a common real-time ratio (0.1 to 100 m) and
+# keeps window depth resolution near the far plane reasonable (it falls as n / s^2).
+_FALLBACK_DEPTH_RATIO = 1024.0
+
+# orthographic replaces a zero extent (right == left, top == bottom, far == near)
+# by this width, centred on the given value: the [-1, 1] of normalised device
+# coordinates, so that the fallback maps that axis with unit scale.
+_FALLBACK_EXTENT = 2.0
+
+
 def _stack_matrix(rows: list[list[Array]]) -> Array:
     return jnp.stack([jnp.stack(row, axis=-1) for row in rows], axis=-2)
+
+
+def _floats(*arrays: ArrayLike) -> list[Array]:
+    """The arrays broadcast against each other, in their common floating dtype."""
+    dtype = jnp.result_type(*arrays, float)
+    return list(jnp.broadcast_arrays(*(jnp.asarray(a, dtype) for a in arrays)))
+
+
+def _concrete(*arrays: ArrayLike) -> bool:
+    return all(_math.is_concrete(a) for a in arrays)
+
+
+def _require(
+    ok: ArrayLike, name: str, expected: str, shown: dict[str, ArrayLike]
+) -> None:
+    """Raise ``ValueError`` naming ``name`` unless ``ok`` holds everywhere.
+
+    The message shows the arguments in ``shown`` at the first failing batch index
+    (their trailing axes, such as a vector's 3, are kept).
+    """
+    ok = np.asarray(ok)
+    if ok.all():
+        return
+    index = tuple(int(i) for i in np.argwhere(~ok)[0])
+    got = ", ".join(f"{k}={np.asarray(v)[index]}" for k, v in shown.items())
+    where = f" at batch index {index}" if index else ""
+    raise ValueError(f"{name} must be {expected}, got {got}{where}")
+
+
+def _max_abs(v: Float[Array, "*batch 3"]) -> Float[Array, "*batch"]:
+    return jnp.maximum(
+        jnp.maximum(jnp.abs(v[..., 0]), jnp.abs(v[..., 1])), jnp.abs(v[..., 2])
+    )
+
+
+def _unit_scaled(
+    v: Float[Array, "*batch 3"], fallback: Float[Array, "*batch 3"]
+) -> tuple[Float[Array, "*batch 3"], Bool[Array, "*batch"]]:
+    """``v`` divided by its largest absolute component, and whether ``v`` is zero.
+
+    The result has length in ``[1, sqrt(3)]``, so normalising it neither
+    underflows nor overflows for any finite ``v`` (its direction is ``v``'s, and
+    so is the gradient of its normalisation). A zero ``v`` (up to subnormals,
+    which the CPU may flush) is replaced by ``fallback`` (double-where).
+    """
+    scale = _max_abs(v)
+    zero = scale < float(jnp.finfo(v.dtype).tiny)
+    safe_scale = jnp.where(zero, jnp.ones_like(scale), scale)
+    return jnp.where(zero[..., None], fallback, v / safe_scale[..., None]), zero
 
 
 def look_at(
@@ -63,18 +151,45 @@ def look_at(
 
     so the camera looks down :math:`-z` of eye space with :math:`u'` as
     :math:`+y`. ``up`` need not be unit length or orthogonal to the view
-    direction, but must not be parallel to it.
+    direction, but must not be zero or parallel to it.
+
+    Degenerate arguments. Called with concrete arrays, ``look_at`` raises
+    ``ValueError`` for them. Under ``jit``, ``vmap`` or ``grad`` (traced
+    arguments, which cannot be inspected) it returns a rigid matrix instead:
+
+    - ``eye == target`` (every coordinate of ``target - eye`` zero or subnormal):
+      the camera looks along world :math:`-z`, :math:`f = (0, 0, -1)`;
+    - ``up`` zero or parallel to :math:`f` (the sine of their angle at most 16
+      machine epsilons): :math:`s` and :math:`u'` are the tangent frame of Duff
+      et al. (2017) about :math:`-f`; looking straight down world :math:`-y`,
+      :math:`s = +x` and :math:`u' = -z`.
+
+    NaN arguments give NaN entries.
 
     Args:
         eye: Camera position, world units.
         target: Point the camera looks at, world units (not equal to ``eye``).
-        up: Approximate up direction, world space.
+        up: Approximate up direction, world space (not zero, not parallel to
+            ``target - eye``).
 
     Returns:
         The view matrix (rigid: a rotation and a translation).
 
+    Raises:
+        ValueError: For concrete arguments that are not finite, ``eye ==
+            target``, or ``up`` zero or parallel to ``target - eye``; the message
+            names the argument and the first batch index.
+
+    Gradient contract:
+        Smooth in all arguments away from the degenerate cases. There the
+        gradient is finite: what a fallback replaces has zero gradient (the
+        view direction's with respect to ``eye`` and ``target`` when they are
+        equal, leaving the translation column; ``up``'s when it is parallel).
+
     References:
-        GLU 1.3 specification, section 4.2 (``gluLookAt``).
+        GLU 1.3 specification, section 4.2 (``gluLookAt``). Duff, Burgess,
+        Christensen, Hery, Kensler, Liani, Villemin. "Building an Orthonormal
+        Basis, Revisited". Journal of Computer Graphics Techniques 6(1), 2017.
 
     Examples:
         >>> import jax.numpy as jnp
@@ -84,15 +199,51 @@ def look_at(
         >>> print(v[2])  # the origin is 5 units in front: eye-space z = -5
         [0. 0. 1. -5.]
     """
-    eye, target, up = jnp.broadcast_arrays(
-        jnp.asarray(eye), jnp.asarray(target), jnp.asarray(up)
-    )
-    f = _math.safe_normalize(target - eye)
-    s = _math.safe_normalize(_math.cross(f, up))
+    eye, target, up = (jnp.asarray(a) for a in (eye, target, up))
+    concrete = _concrete(eye, target, up)
+    if concrete:
+        for name, vector in (("eye", eye), ("target", target), ("up", up)):
+            value = np.asarray(vector)
+            _require(np.isfinite(value).all(axis=-1), name, "finite", {name: value})
+    view, coincident, parallel = _look_at(eye, target, up)
+    if concrete:
+        e, t, u = np.broadcast_arrays(*(np.asarray(a) for a in (eye, target, up)))
+        _require(
+            ~np.asarray(coincident),
+            "target",
+            "different from eye",
+            {"eye": e, "target": t},
+        )
+        _require(
+            ~np.asarray(parallel),
+            "up",
+            "non-zero and not parallel to the view direction target - eye",
+            {"up": u, "target - eye": t - e},
+        )
+    return view
+
+
+# Camera set-up mostly runs eagerly, where each operation would be a program of
+# its own (compiled once per shape); one program per function compiles once.
+@jax.jit
+def _look_at(eye: Array, target: Array, up: Array) -> tuple[Array, Array, Array]:
+    """The view matrix, and where ``eye == target`` and where up is parallel."""
+    eye, target, up = _floats(eye, target, up)
+    dtype = eye.dtype
+    minus_z = jnp.broadcast_to(jnp.asarray([0.0, 0.0, -1.0], dtype), eye.shape)
+    direction, coincident = _unit_scaled(target - eye, minus_z)
+    f = _math.safe_normalize(direction)
+    # A zero up is replaced by f itself, so that it counts as parallel below.
+    up_scaled, _ = _unit_scaled(up, f)
+    side = _math.cross(f, up_scaled)
+    sine = _PARALLEL_ULPS * float(jnp.finfo(dtype).eps)
+    parallel = _math.squared_norm(side) <= sine * sine * _math.squared_norm(up_scaled)
+    tangent, _ = _math.orthonormal_basis(-f)
+    s = _math.safe_normalize(jnp.where(parallel[..., None], tangent, side))
     u = _math.cross(s, f)
     zero = jnp.zeros_like(f[..., 0])
     one = jnp.ones_like(zero)
-    return _stack_matrix(
+    view = _stack_matrix(
         [
             [s[..., 0], s[..., 1], s[..., 2], -_math.dot(s, eye)],
             [u[..., 0], u[..., 1], u[..., 2], -_math.dot(u, eye)],
@@ -100,6 +251,7 @@ def look_at(
             [zero, zero, zero, one],
         ]
     )
+    return view, coincident, parallel
 
 
 def perspective(
@@ -122,15 +274,38 @@ def perspective(
     camera) and normalised depth :math:`z/w` runs from -1 at the near plane to +1
     at the far plane.
 
+    Arguments out of range. Concrete ones raise ``ValueError``. Under ``jit``,
+    ``vmap`` or ``grad`` (traced arguments) the matrix is finite all the same:
+
+    - ``fov_y`` is clamped to :math:`[10^{-6}, \pi - 10^{-6}]` and ``aspect`` to
+      :math:`[10^{-6}, 10^6]` (always: valid values that far out are clamped
+      too);
+    - a ``near`` that is not positive and finite becomes ``far / 1024`` (or
+      ``1 / 1024`` when ``far`` is not positive and finite either);
+    - then a ``far`` that is not greater than ``near`` and finite becomes
+      ``1024 near``.
+
+    NaN arguments give NaN entries.
+
     Args:
         fov_y: Full vertical field of view, radians, in :math:`(0, \pi)`.
         aspect: Width over height of the image (``width / height`` pixels for
             square pixels), positive.
         near: Distance to the near plane, world units, positive.
-        far: Distance to the far plane, world units, greater than ``near``.
+        far: Distance to the far plane, world units, finite and greater than
+            ``near``.
 
     Returns:
         The projection matrix.
+
+    Raises:
+        ValueError: For a concrete argument outside its range under Args
+            (``far`` is compared with ``near`` when both are concrete); the
+            message names the argument, its range and the first batch index.
+
+    Gradient contract:
+        Smooth in all arguments inside their ranges; zero with respect to an
+        argument where it is clamped or replaced.
 
     References:
         GLU 1.3 specification, section 4.1 (``gluPerspective``); OpenGL 4.6
@@ -143,11 +318,37 @@ def perspective(
         >>> print(p[2])  # near plane z_eye = -1 maps to z/w = -1, far -3 to +1
         [ 0. 0. -2. -3.]
     """
-    fov_y = jnp.asarray(fov_y)
-    aspect = jnp.asarray(aspect)
-    near = jnp.asarray(near)
-    far = jnp.asarray(far)
-    fov_y, aspect, near, far = jnp.broadcast_arrays(fov_y, aspect, near, far)
+    if _math.is_concrete(fov_y):
+        v = np.asarray(fov_y)
+        _require((v > 0) & (v < math.pi), "fov_y", "in (0, pi) radians", {"fov_y": v})
+    for name, arg in (("aspect", aspect), ("near", near)):
+        if _math.is_concrete(arg):
+            v = np.asarray(arg)
+            _require((v > 0) & np.isfinite(v), name, "positive and finite", {name: v})
+    if _math.is_concrete(far):
+        v = np.asarray(far)
+        _require(np.isfinite(v), "far", "finite", {"far": v})
+    if _concrete(near, far):
+        n, f = np.broadcast_arrays(np.asarray(near), np.asarray(far))
+        _require(f > n, "far", "greater than near", {"near": n, "far": f})
+    return _perspective(*(jnp.asarray(a) for a in (fov_y, aspect, near, far)))
+
+
+@jax.jit
+def _perspective(fov_y: Array, aspect: Array, near: Array, far: Array) -> Array:
+    fov_y, aspect, near, far = _floats(fov_y, aspect, near, far)
+    fov_y = jnp.clip(fov_y, _MIN_FOV, math.pi - _MIN_FOV)
+    aspect = jnp.clip(aspect, _MIN_ASPECT, 1.0 / _MIN_ASPECT)
+    # The fallbacks test for the bad values (not for the good ones), so that NaN
+    # passes through. The where-selects give a replaced argument a zero gradient.
+    far_usable = (far > 0) & jnp.isfinite(far)
+    near_fallback = jnp.where(far_usable, far, jnp.ones_like(far))
+    near = jnp.where(
+        (near <= 0) | jnp.isposinf(near), near_fallback / _FALLBACK_DEPTH_RATIO, near
+    )
+    far = jnp.where(
+        (far <= near) | jnp.isposinf(far), _FALLBACK_DEPTH_RATIO * near, far
+    )
     c = 1.0 / jnp.tan(0.5 * fov_y)
     zero = jnp.zeros_like(c)
     return _stack_matrix(
@@ -178,7 +379,15 @@ def orthographic(
             0 & 0 & 0 & 1 \end{pmatrix}
 
     The view box :math:`[l, r] \times [b, t] \times [-f, -n]` of eye space maps to
-    the cube :math:`[-1, 1]^3`, with :math:`w = 1`.
+    the cube :math:`[-1, 1]^3`, with :math:`w = 1`. Reversed bounds (``right <
+    left``, ...) are allowed and mirror that axis.
+
+    Degenerate arguments. Concrete ones raise ``ValueError``. Under ``jit``,
+    ``vmap`` or ``grad`` (traced arguments) a zero extent (``right == left``,
+    ``top == bottom`` or ``far == near``, up to subnormal differences) is
+    replaced by the extent 2 centred on the given bounds (``[c - 1, c + 1]``
+    with ``c = (l + r) / 2``), so that finite arguments always give a finite
+    matrix. Infinite and NaN arguments give non-finite entries.
 
     Args:
         left: Eye-space :math:`x` at the left edge of the image.
@@ -191,6 +400,15 @@ def orthographic(
     Returns:
         The projection matrix.
 
+    Raises:
+        ValueError: For concrete arguments that are not finite, or a zero
+            extent (``right == left``, ``top == bottom``, ``far == near``, when
+            both bounds are concrete); the message names the argument.
+
+    Gradient contract:
+        Smooth in all arguments away from zero extents; there the replaced
+        extent's gradient is zero and its centre's is kept.
+
     References:
         OpenGL 2.1 reference pages, ``glOrtho``; OpenGL 4.6 core specification,
         section 13.6.
@@ -201,17 +419,47 @@ def orthographic(
         >>> print(p[0, 0], p[1, 1], p[2, 2], p[2, 3])
         0.5 1.0 -0.2 -1.0
     """
-    arrays = jnp.broadcast_arrays(
-        *(jnp.asarray(a) for a in (left, right, bottom, top, near, far))
-    )
-    l, r, b, t, n, f = arrays
+    names = ("left", "right", "bottom", "top", "near", "far")
+    values = (left, right, bottom, top, near, far)
+    dtype = jnp.result_type(*values, float)
+    tiny = float(jnp.finfo(dtype).tiny)
+    for name, value in zip(names, values, strict=True):
+        if _math.is_concrete(value):
+            array = np.asarray(value, dtype)
+            _require(np.isfinite(array), name, "finite", {name: array})
+    for i in range(0, 6, 2):
+        if _concrete(values[i], values[i + 1]):
+            lo, hi = np.broadcast_arrays(
+                np.asarray(values[i], dtype), np.asarray(values[i + 1], dtype)
+            )
+            _require(
+                np.abs(hi - lo) >= tiny,
+                names[i + 1],
+                f"different from {names[i]}",
+                {names[i]: lo, names[i + 1]: hi},
+            )
+    return _orthographic(*(jnp.asarray(a) for a in values))
+
+
+@jax.jit
+def _orthographic(*values: Array) -> Array:
+    l, r, b, t, n, f = _floats(*values)
+    tiny = float(jnp.finfo(l.dtype).tiny)
+
+    def extent(lo: Array, hi: Array) -> Array:
+        # hi - lo, or the fallback extent where it is zero (or subnormal).
+        width = hi - lo
+        flat = jnp.abs(width) < tiny
+        return jnp.where(flat, jnp.full_like(width, _FALLBACK_EXTENT), width)
+
+    width, height, depth = extent(l, r), extent(b, t), extent(n, f)
     zero = jnp.zeros_like(l)
     one = jnp.ones_like(l)
     return _stack_matrix(
         [
-            [2.0 / (r - l), zero, zero, -(r + l) / (r - l)],
-            [zero, 2.0 / (t - b), zero, -(t + b) / (t - b)],
-            [zero, zero, -2.0 / (f - n), -(f + n) / (f - n)],
+            [2.0 / width, zero, zero, -(r + l) / width],
+            [zero, 2.0 / height, zero, -(t + b) / height],
+            [zero, zero, -2.0 / depth, -(f + n) / depth],
             [zero, zero, zero, one],
         ]
     )

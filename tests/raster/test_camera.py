@@ -7,6 +7,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from _tolerances import atol, rtol
 from scipy.spatial.transform import Rotation
 
@@ -150,3 +151,177 @@ def test_rigid_transform_rotates_then_translates_and_batches():
     np.testing.assert_allclose(np.asarray(jitted), np.asarray(m), atol=1e-7)
     vmapped = jax.vmap(raster.rigid_transform, in_axes=(0, None))(r, t)
     np.testing.assert_allclose(np.asarray(vmapped), np.asarray(m), atol=1e-7)
+
+
+# --------------------------------------------------------------------------------------
+# Degenerate arguments: ValueError when concrete, a finite fallback under jit
+
+Z = [0.0, 0.0, 0.0]
+Y = [0.0, 1.0, 0.0]
+
+
+@pytest.mark.parametrize(
+    ("eye", "target", "up", "message"),
+    [
+        ([1.0, 2.0, 3.0], [1.0, 2.0, 3.0], Y, r"target must be different from eye"),
+        ([0.0, 5.0, 0.0], Z, Y, r"up must be non-zero and not parallel to the view"),
+        ([0.0, 5.0, 0.0], Z, [0.0, -2.0, 0.0], r"up must be non-zero and not par"),
+        ([0.0, 0.0, 5.0], Z, Z, r"up must be non-zero"),
+        ([0.0, 0.0, math.nan], Z, Y, r"eye must be finite, got eye=\[ 0\. +0\. nan\]"),
+        ([0.0, 0.0, 1.0], [math.inf, 0.0, 0.0], Y, r"target must be finite"),
+        # Batched: the message gives the first failing index.
+        ([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]], Z, Y, r"from eye.* at batch index \(1,\)"),
+    ],
+)
+def test_look_at_rejects_degenerate_arguments(eye, target, up, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        raster.look_at(jnp.asarray(eye), jnp.asarray(target), jnp.asarray(up))
+
+
+def test_look_at_fallbacks_under_jit_are_rigid_with_finite_gradients() -> None:
+    eye = jnp.asarray([[1.0, 2.0, 3.0], [0.0, 5.0, 0.0], [0.0, -5.0, 0.0], Z, Z])
+    target = jnp.asarray([[1.0, 2.0, 3.0], Z, Z, Z, [0.0, 0.0, -1.0]])
+    up = jnp.asarray([Y, Y, [0.0, -3.0, 0.0], [0.0, 0.0, 1.0], Z])
+
+    def views_and_gradients(eye, target, up):
+        def loss(e, t, u):
+            return jnp.sum(raster.look_at(e, t, u) ** 2)
+
+        return raster.look_at(eye, target, up), jax.grad(loss, (0, 1, 2))(
+            eye, target, up
+        )
+
+    v, grads = jax.jit(views_and_gradients)(eye, target, up)
+    v = np.asarray(v)
+    assert np.isfinite(v).all()
+    for g in grads:
+        assert np.isfinite(np.asarray(g)).all()
+    r = v[:, :3, :3]
+    np.testing.assert_allclose(
+        r @ np.swapaxes(r, -1, -2), np.broadcast_to(np.eye(3), r.shape), atol=1e-6
+    )
+    np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-6)
+    # eye == target: looks along -z with up +y (the identity rotation); the eye
+    # is still mapped to the origin.
+    np.testing.assert_allclose(r[0], np.eye(3), atol=1e-7)
+    np.testing.assert_allclose(
+        _apply(v[0], [[1.0, 2.0, 3.0]])[0], [0, 0, 0, 1], atol=1e-6
+    )
+    # Looking straight down with up +y (parallel): right is +x, up is -z (the
+    # tangent frame of Duff et al. about +y); straight up with up -y: +x and +z.
+    np.testing.assert_allclose(r[1], [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-7)
+    np.testing.assert_allclose(r[2], [[1, 0, 0], [0, 0, 1], [0, -1, 0]], atol=1e-7)
+    # eye == target and up along the fallback direction -z: both fallbacks.
+    np.testing.assert_allclose(r[3], np.eye(3), atol=1e-7)
+    # A zero up: looking along -z, the same frame.
+    np.testing.assert_allclose(r[4], np.eye(3), atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((0.0, 1.0, 0.1, 10.0), r"fov_y must be in \(0, pi\) radians, got fov_y=0\.0"),
+        ((math.pi, 1.0, 0.1, 10.0), r"fov_y must be in \(0, pi\)"),
+        ((math.nan, 1.0, 0.1, 10.0), r"fov_y must be in \(0, pi\)"),
+        ((1.0, 0.0, 0.1, 10.0), r"aspect must be positive and finite, got aspect=0"),
+        ((1.0, 1.0, 0.0, 10.0), r"near must be positive and finite, got near=0"),
+        ((1.0, 1.0, -1.0, 10.0), r"near must be positive"),
+        ((1.0, 1.0, 1.0, 1.0), r"far must be greater than near, got near=1\.0, far="),
+        ((1.0, 1.0, 2.0, 1.0), r"far must be greater than near"),
+        ((1.0, 1.0, 0.1, math.inf), r"far must be finite"),
+        ((jnp.array([1.0, 0.0]), 1.0, 0.1, 10.0), r"fov_y.* at batch index \(1,\)"),
+    ],
+)
+def test_perspective_rejects_out_of_range_arguments(args, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        raster.perspective(*args)
+
+
+def test_perspective_fallbacks_under_jit_are_finite() -> None:
+    inf = math.inf
+    # (fov_y, aspect, near, far): one valid row, then one per fallback, then NaN.
+    cases = np.array(
+        [
+            [1.0, 1.5, 0.5, 20.0],
+            [0.0, 1.0, 0.5, 20.0],
+            [math.pi, 1.0, 0.5, 20.0],
+            [1.0, 0.0, 0.5, 20.0],
+            [1.0, 1.0, 0.0, 10.0],
+            [1.0, 1.0, -1.0, -1.0],
+            [1.0, 1.0, 1.0, 1.0],
+            [1.0, 1.0, 1.0, inf],
+            [1.0, 1.0, inf, inf],
+            [math.nan, 1.0, 0.5, 20.0],
+        ],
+        np.float32,
+    )
+
+    def matrices_and_gradients(c):
+        args = (c[:, 0], c[:, 1], c[:, 2], c[:, 3])
+
+        def loss(*a):
+            p = raster.perspective(*a)
+            return jnp.sum(jnp.where(jnp.isnan(p), 0.0, p))
+
+        return raster.perspective(*args), jax.grad(loss, (0, 1, 2, 3))(*args)
+
+    p, grads = jax.jit(matrices_and_gradients)(jnp.asarray(cases))
+    p = np.asarray(p)
+    assert np.isfinite(p[:-1]).all() and np.isnan(p[-1]).any()
+    for g in grads:
+        assert np.isfinite(np.asarray(g)[:-1]).all()
+    # A valid camera is not changed.
+    np.testing.assert_array_equal(p[0], raster.perspective(1.0, 1.5, 0.5, 20.0))
+
+    def near_far(m):
+        # From P[2, 2] = (f + n) / (n - f) and P[2, 3] = 2 f n / (n - f).
+        a, b = np.float64(m[2, 2]), np.float64(m[2, 3])
+        return b / (a - 1.0), b / (a + 1.0)
+
+    # fov_y clamped to [1e-6, pi - 1e-6]: cot of half of it.
+    np.testing.assert_allclose(p[1, 1, 1], 1.0 / math.tan(0.5e-6), rtol=1e-6)
+    # At pi - 1e-6 (rounded to float32) the factor is still positive.
+    assert 0.0 < p[2, 1, 1] < 1e-6
+    # aspect clamped to 1e-6.
+    np.testing.assert_allclose(p[3, 0, 0], p[3, 1, 1] * 1e6, rtol=1e-6)
+    # near 0 becomes far / 1024; both bad: 1 / 1024 and 1; far not beyond near
+    # (or infinite) becomes 1024 near.
+    np.testing.assert_allclose(near_far(p[4]), (10.0 / 1024, 10.0), rtol=1e-5)
+    np.testing.assert_allclose(near_far(p[5]), (1.0 / 1024, 1.0), rtol=1e-5)
+    np.testing.assert_allclose(near_far(p[6]), (1.0, 1024.0), rtol=1e-5)
+    np.testing.assert_allclose(near_far(p[7]), (1.0, 1024.0), rtol=1e-5)
+    np.testing.assert_allclose(near_far(p[8]), (1.0 / 1024, 1.0), rtol=1e-5)
+
+
+def test_orthographic_rejects_and_falls_back_on_zero_extents() -> None:
+    with pytest.raises(ValueError, match=r"right must be different from left"):
+        raster.orthographic(1.0, 1.0, -1.0, 1.0, 0.0, 10.0)
+    with pytest.raises(ValueError, match=r"top must be different from bottom"):
+        raster.orthographic(-1.0, 1.0, 2.0, 2.0, 0.0, 10.0)
+    with pytest.raises(ValueError, match=r"far must be different from near, got"):
+        raster.orthographic(-1.0, 1.0, -1.0, 1.0, 3.0, 3.0)
+    with pytest.raises(ValueError, match=r"left must be finite"):
+        raster.orthographic(-math.inf, 1.0, -1.0, 1.0, 0.0, 10.0)
+    # Under jit each zero extent becomes 2, centred where it was: [c - 1, c + 1].
+    bounds = jnp.asarray([[3.0, 3.0, -1.0, 1.0, 0.0, 10.0], [-1, 1, 2, 2, 5, 5]])
+
+    def matrices_and_gradients(b):
+        args = tuple(b[:, i] for i in range(6))
+
+        def loss(*a):
+            return jnp.sum(raster.orthographic(*a) ** 2)
+
+        return raster.orthographic(*args), jax.grad(loss, tuple(range(6)))(*args)
+
+    p, grads = jax.jit(matrices_and_gradients)(bounds)
+    assert all(np.isfinite(np.asarray(g)).all() for g in grads)
+    np.testing.assert_allclose(
+        _apply(p[0], [[2.0, -1.0, 0.0], [4.0, 1.0, -10.0]]),
+        [[-1, -1, -1, 1], [1, 1, 1, 1]],
+        atol=1e-6,
+    )
+    np.testing.assert_allclose(
+        _apply(p[1], [[-1.0, 1.0, -4.0], [1.0, 3.0, -6.0]]),
+        [[-1, -1, -1, 1], [1, 1, 1, 1]],
+        atol=1e-6,
+    )
