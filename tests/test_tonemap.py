@@ -611,6 +611,9 @@ def test_display_saturates_infinity_and_paints_nan_magenta() -> None:
         codes = tonemap.display(hdr, method=method).tolist()
         magenta = [255, 0, 255]
         assert codes == [[white] * 3] * 2 + [[0] * 3] * 2 + [magenta] * 2, method
+    # Dither does not hide NaN either.
+    dithered = tonemap.display_dithered(jax.random.key(0), hdr, method="reinhard")
+    assert dithered[4:].tolist() == [[255, 0, 255]] * 2
     # At exposure 0 infinity is black (0 * inf would be NaN).
     assert tonemap.display(hdr[:2], exposure=0.0).tolist() == [[0, 0, 0]] * 2
     # RGBA: NaN in colour or alpha makes the pixel opaque magenta, at 16 bits too.
