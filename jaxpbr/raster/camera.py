@@ -355,7 +355,12 @@ def _perspective(fov_y: Array, aspect: Array, near: Array, far: Array) -> Array:
         [
             [c / aspect, zero, zero, zero],
             [zero, c, zero, zero],
-            [zero, zero, (far + near) / (near - far), 2.0 * far * near / (near - far)],
+            [
+                zero,
+                zero,
+                (far + near) / (near - far),
+                2.0 * far * (near / (near - far)),
+            ],
             [zero, zero, -jnp.ones_like(c), zero],
         ]
     )

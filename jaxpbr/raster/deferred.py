@@ -826,7 +826,12 @@ def _bounds(positions: Array) -> tuple[Array, Array]:
     lo = jnp.min(positions, axis=0)
     hi = jnp.max(positions, axis=0)
     centre = 0.5 * (lo + hi)
-    radius = jnp.sqrt(jnp.max(squared_norm(positions - centre[None, :])))
+    offsets = positions - centre[None, :]
+    # Scaled by the largest offset first: the squared norm of offsets beyond
+    # 1.8e19 would overflow float32.
+    scale = jnp.max(jnp.abs(offsets))
+    unit = offsets / jnp.where(scale > 0, scale, 1.0)
+    radius = scale * jnp.sqrt(jnp.max(squared_norm(unit)))
     return centre, radius
 
 

@@ -95,3 +95,32 @@ def test_scene_culling_is_independent_of_the_clip_scale():
     assert (tid[0] >= 0).sum() > 20
     np.testing.assert_array_equal(tid[1], tid[0])
     np.testing.assert_array_equal(tid[2], tid[0])
+
+
+def test_orbit_cameras_frame_scenes_of_any_scale():
+    # Squared distances of a scene at 1e20 overflow float32; the bounds, the
+    # camera matrices and the rasterised image must not depend on the scale.
+    import dataclasses
+
+    from jaxpbr import gltf
+    from jaxpbr.cli import DEMO_SCENE
+    from jaxpbr.raster import deferred
+    from jaxpbr.raster.gbuffer import rasterize_scene
+
+    scene = gltf.load_gltf(DEMO_SCENE)
+    ids = []
+    for scale in (1.0, 1e20, 1e30):
+        big = dataclasses.replace(scene, positions=scene.positions * scale)
+        centre, radius = deferred.scene_bounds(big)
+        ref_centre, ref_radius = deferred.scene_bounds(scene)
+        np.testing.assert_allclose(radius, ref_radius * scale, rtol=1e-6)
+        np.testing.assert_allclose(centre, ref_centre * scale, rtol=1e-6, atol=1e-6)
+        view, proj = deferred.orbit_scene(big, num_views=1, aspect=1.0)
+        assert np.isfinite(view).all() and np.isfinite(proj).all()
+        clip = raster.transform_points(proj[0] @ view[0], big.positions)
+        ids.append(
+            np.asarray(rasterize_scene(clip, big, resolution=(16, 16)).triangle_id)
+        )
+    assert (ids[0] >= 0).sum() > 20
+    np.testing.assert_array_equal(ids[1], ids[0])
+    np.testing.assert_array_equal(ids[2], ids[0])
