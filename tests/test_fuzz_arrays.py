@@ -16,15 +16,17 @@ from __future__ import annotations
 
 import inspect
 import os
+import re
 
 import hypothesis
 import hypothesis.extra.numpy as hnp
 import hypothesis.strategies as st
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxpbr import color, exposure, raster
+from jaxpbr import color, exposure, raster, tonemap
 
 FUZZ_EXAMPLES = int(os.environ.get("JAXPBR_FUZZ_EXAMPLES", "40"))
 SETTINGS = hypothesis.settings(max_examples=FUZZ_EXAMPLES)
@@ -188,3 +190,115 @@ def test_rasterize_refuses_wrong_shapes_and_dtypes(
         unhooked(raster.rasterize)(
             jnp.ones(shape, jnp.float32), tris, resolution=(4, 4)
         )
+
+
+# ----------------------------------------------------------------------------------
+# Tone mapping and display
+
+CURVES = sorted(tonemap.TONEMAPPERS)
+# One program per (curve, shape): the display path, jitted as a user would.
+_display = jax.jit(tonemap.display, static_argnames=("method", "bit_depth"))
+_tonemap = jax.jit(tonemap.tonemap, static_argnames=("method",))
+
+
+@SETTINGS
+@hypothesis.given(
+    hdr=st.sampled_from([(4, 3), (2, 2, 4)]).flatmap(
+        lambda s: arrays(s, non_finite=True)
+    ),
+    method=st.sampled_from(CURVES),
+)
+def test_display_gives_codes_and_flags_nan(hdr: np.ndarray, method: str) -> None:
+    codes = np.asarray(_display(jnp.asarray(hdr), method=method))
+    assert codes.shape == hdr.shape and codes.dtype == np.uint8
+    nan = np.isnan(hdr[..., :3]).any(-1)
+    magenta = [255, 0, 255, 255][: hdr.shape[-1]]
+    assert (codes[nan] == magenta).all()
+    # Grey light: +inf and huge values are as bright as the curve goes, never
+    # darker than a grey of 1 (a light of 1e20 is not black).
+    grey = np.repeat(hdr[..., :1], 3, axis=-1)
+    grey_codes = np.asarray(_display(jnp.asarray(grey), method=method))
+    bright = grey[..., 0] >= 1.0
+    reference = np.asarray(_display(jnp.ones((1, 3), jnp.float32), method=method))[0]
+    assert (grey_codes[bright] >= reference).all()
+    y = np.asarray(_tonemap(jnp.asarray(hdr), method=method))[..., :3]
+    np.testing.assert_array_equal(np.isnan(y[~nan]), False)
+    assert ((y[~nan] >= 0.0) & (y[~nan] <= 1.0)).all()
+
+
+@SETTINGS
+@hypothesis.given(shape=st.sampled_from([(), (2,), (4, 2), (4, 5)]))
+def test_display_refuses_other_channel_counts(shape: tuple[int, ...]) -> None:
+    with pytest.raises(ValueError, match=r"^hdr must"):
+        unhooked(tonemap.display)(jnp.ones(shape, jnp.float32))
+
+
+# ----------------------------------------------------------------------------------
+# Cameras: a ValueError or a finite matrix eagerly; a finite matrix under jit
+
+# Camera parameters within 1e30: an orthographic extent such as far - near of
+# values beyond the float range is not representable.
+SCALAR = st.one_of(
+    st.floats(-4.0, 4.0, width=32),
+    st.sampled_from([v for v in EDGE_VALUES if abs(v) <= 1.1e30]),
+)
+# Points within 1e30 of the origin: a view matrix's translation, -s . eye, of an eye
+# beyond the float range is not representable.
+VECTOR = hnp.arrays(np.float32, (3,), elements=SCALAR)
+_look_at = jax.jit(raster.look_at)
+_perspective = jax.jit(raster.perspective)
+_orthographic = jax.jit(raster.orthographic)
+
+
+def _degenerate_vectors() -> st.SearchStrategy[tuple[np.ndarray, ...]]:
+    """(eye, target, up), often with eye == target or up parallel to the view."""
+
+    def build(e, t, u, kind):
+        if kind == "same":
+            t = e.copy()
+        elif kind == "parallel":
+            u = t * np.float32(0.5) - e * np.float32(0.5)  # no overflow
+        elif kind == "zero-up":
+            u = np.zeros(3, np.float32)
+        return e, t, u
+
+    return st.builds(
+        build,
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        st.sampled_from(["free", "same", "parallel", "zero-up"]),
+    )
+
+
+def _eager_or_refused(fn, *args) -> None:
+    try:
+        m = np.asarray(fn(*args))
+    except ValueError as error:
+        assert re.match(r"^[a-z_ -]+ must", str(error)), str(error)
+        return
+    assert np.isfinite(m).all()
+
+
+@SETTINGS
+@hypothesis.given(vectors=_degenerate_vectors())
+def test_look_at_is_finite_or_refused(vectors: tuple[np.ndarray, ...]) -> None:
+    eye, target, up = (jnp.asarray(v) for v in vectors)
+    _eager_or_refused(raster.look_at, eye, target, up)
+    assert np.isfinite(np.asarray(_look_at(eye, target, up))).all()
+
+
+@SETTINGS
+@hypothesis.given(args=st.tuples(SCALAR, SCALAR, SCALAR, SCALAR))
+def test_perspective_is_finite_or_refused(args: tuple[float, ...]) -> None:
+    values = [jnp.float32(a) for a in args]
+    _eager_or_refused(raster.perspective, *values)
+    assert np.isfinite(np.asarray(_perspective(*values))).all()
+
+
+@SETTINGS
+@hypothesis.given(args=st.tuples(*[SCALAR] * 6))
+def test_orthographic_is_finite_or_refused(args: tuple[float, ...]) -> None:
+    values = [jnp.float32(a) for a in args]
+    _eager_or_refused(raster.orthographic, *values)
+    assert np.isfinite(np.asarray(_orthographic(*values))).all()

@@ -283,7 +283,10 @@ def perspective(
     - a ``near`` that is not positive and finite becomes ``far / 1024`` (or
       ``1 / 1024`` when ``far`` is not positive and finite either);
     - then a ``far`` that is not greater than ``near`` and finite becomes
-      ``1024 near``.
+      ``1024 near``;
+    - ``near`` is at most the dtype's largest value over 2048 and ``far`` over 4
+      (:math:`1.7 \cdot 10^{35}` and :math:`8.5 \cdot 10^{37}` in float32; always,
+      as for ``fov_y``), so that no entry overflows.
 
     NaN arguments give NaN entries.
 
@@ -346,9 +349,14 @@ def _perspective(fov_y: Array, aspect: Array, near: Array, far: Array) -> Array:
     near = jnp.where(
         (near <= 0) | jnp.isposinf(near), near_fallback / _FALLBACK_DEPTH_RATIO, near
     )
+    largest = float(jnp.finfo(near.dtype).max)
+    near_max = largest / (2.0 * _FALLBACK_DEPTH_RATIO)
+    near = jnp.where(near > near_max, near_max, near)
     far = jnp.where(
         (far <= near) | jnp.isposinf(far), _FALLBACK_DEPTH_RATIO * near, far
     )
+    # far + near below stays finite.
+    far = jnp.where(far > largest / 4.0, largest / 4.0, far)
     c = 1.0 / jnp.tan(0.5 * fov_y)
     zero = jnp.zeros_like(c)
     return _stack_matrix(
@@ -359,7 +367,7 @@ def _perspective(fov_y: Array, aspect: Array, near: Array, far: Array) -> Array:
                 zero,
                 zero,
                 (far + near) / (near - far),
-                2.0 * far * (near / (near - far)),
+                2.0 * (near * (far / (near - far))),  # no overflow
             ],
             [zero, zero, -jnp.ones_like(c), zero],
         ]

@@ -69,8 +69,13 @@ def test_batched_matrices_broadcast():
     p = raster.perspective(fov, 1.0, 0.1, 10.0)
     assert p.shape == (3, 4, 4)
     for i in range(3):
-        np.testing.assert_array_equal(
-            np.asarray(p[i]), np.asarray(raster.perspective(fov[i], 1.0, 0.1, 10.0))
+        # To float32 rounding: the batched and the scalar matrix are separately
+        # compiled programs (XLA may vectorise the divisions of one differently).
+        np.testing.assert_allclose(
+            np.asarray(p[i]),
+            np.asarray(raster.perspective(fov[i], 1.0, 0.1, 10.0)),
+            rtol=2.5e-7,
+            atol=0,
         )
     pts = jnp.ones((5, 3))
     assert raster.transform_points(p, pts).shape == (3, 5, 4)
