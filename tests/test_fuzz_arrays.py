@@ -142,7 +142,14 @@ def _clip_vertices() -> st.SearchStrategy[np.ndarray]:
     return st.builds(build, ordinary, scale, broken)
 
 
+# A vertex at w = inf (found by the fuzzer): its triangle must not be drawn.
+_INFINITE_W = np.ones((6, 4), np.float32)
+_INFINITE_W[1, 0] = 0.0
+_INFINITE_W[0, 3] = np.inf
+
+
 @SETTINGS
+@hypothesis.example(clip=_INFINITE_W, resolution=(4, 4), cull=False)
 @hypothesis.given(
     clip=_clip_vertices(),
     resolution=st.sampled_from(RESOLUTIONS),

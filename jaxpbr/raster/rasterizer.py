@@ -213,9 +213,12 @@ def _setup(
     """
     clip = jax.lax.stop_gradient(clip)
     new, sub, valid = _clip_indexed(clip, tris)
-    # A triangle with an index outside [0, V) is not drawn (see rasterize).
+    # A triangle with an index outside [0, V) or a non-finite vertex is not drawn
+    # (see rasterize).
     in_range = jnp.all((tris >= 0) & (tris < clip.shape[0]), axis=-1)
-    valid = valid & jnp.concatenate([in_range, in_range])
+    finite = jnp.all(jnp.isfinite(clip[tris]), axis=(-2, -1))
+    drawable = in_range & finite
+    valid = valid & jnp.concatenate([drawable, drawable])
     allc = jnp.concatenate([clip, new])
     w = allc[:, 3]
     ok = w > 0
@@ -520,7 +523,8 @@ def rasterize(
         triangles: Vertex indices of each triangle, int32, in
             ``[0, num_vertices)``, shared by all views. Concrete indices out of
             that range raise; under ``jit`` (traced indices) a triangle with
-            an index out of range is not drawn.
+            an index out of range is not drawn. Nor is a triangle with a
+            non-finite vertex coordinate.
         resolution: Image size ``(height, width)`` in pixels, each in
             ``[1, 32768]``.
         cull_backfaces: Skip triangles that are clockwise in NDC (seen from
