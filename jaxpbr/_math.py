@@ -85,6 +85,32 @@ def safe_div(
     return jnp.where(ok, num / safe_den, jnp.zeros_like(num / safe_den))
 
 
+@jax.custom_jvp
+def quotient(
+    num: Float[ArrayLike, "*#batch"], den: Float[ArrayLike, "*#batch"]
+) -> Float[Array, "*batch"]:
+    """``num / den`` whose derivative is formed as ``(d num - q d den) / den``.
+
+    JAX differentiates ``num / den`` as ``d num / den - num * den**-2 * d den``:
+    ``den**2`` underflows (and its reciprocal overflows) once ``|den|`` is below the
+    square root of the smallest normal number (``~1.1e-19`` in float32), even where
+    the quotient ``q`` and its derivative are representable, and the infinity then
+    meets a zero (``0 * inf = NaN``) or reaches the gradient. With ``q`` formed first
+    the tangent stays finite wherever ``q / den`` is. The value is the plain
+    quotient; the caller keeps ``den`` away from zero (double-where).
+    """
+    return jnp.asarray(num) / jnp.asarray(den)
+
+
+@quotient.defjvp
+def _quotient_jvp(primals: tuple[Any, Any], tangents: tuple[Any, Any]) -> Any:
+    num, den = primals
+    d_num, d_den = tangents
+    q = quotient(num, den)
+    # quotient again, so that higher derivatives take the same form.
+    return q, quotient(d_num - q * d_den, den)
+
+
 def orthonormal_basis(
     n: Float[ArrayLike, "*batch 3"],
 ) -> tuple[Float[Array, "*batch 3"], Float[Array, "*batch 3"]]:
