@@ -51,6 +51,7 @@ from jaxpbr._math import (
     cross_compensated,
     dot,
     dot_compensated,
+    quotient,
     safe_div,
     safe_normalize,
     safe_sqrt,
@@ -131,12 +132,43 @@ _CLEARCOAT_F0 = 0.04
 # which was fitted for r in [0.07, 1] only (Dassault Enterprise PBR 2021x, sheen).
 _MIN_SHEEN_ALPHA = 0.07
 
-# Smallest squared length of ``v + l`` used in 1/|v + l|. Above the horizon the
-# length is >= n.v + n.l, so the clamp only acts where both directions lie within
-# 1e-6 of the horizon (where f cos -> 0 anyway). It keeps the derivative of the
-# rsqrt (~ |v + l|^-3 = 1e18) finite in float32 for masked-out lanes, whose zero
-# cotangent would otherwise meet an infinity (0 * inf = NaN) at v = -l.
+# Smallest cosine n.v or n.l that the terms of the model (evaluate and friends) see
+# above the horizon; the public terms themselves take their cosines as given, and
+# the cosine factor of evaluate_cosine is never clamped. Towards the grazing mirror
+# configuration (v and l both at the horizon, h = n) the visibility grows like
+# 1 / (alpha (n.v + n.l)) and its derivatives like the square of that, without bound;
+# from 1e-6 on, D V stays below ~1e13 /sr and every float32 derivative of the
+# model (through the intermediate quantities of reverse mode) below ~1e30, with a
+# margin of ~1e8 under float32's 3.4e38 for the cotangents a caller multiplies in.
+# It is ~1e-6 rad from the horizon, below the resolution of any normal map, and
+# only lowers V (reciprocally: both cosines are clamped alike).
+_MIN_COSINE = 1e-6
+
+# Smallest squared length of the half vector used in l.h = |v + l| / 2 and in
+# 1/|v + l| (of the lifted half vector, see _shading_frame, whose length is >=
+# 2 _MIN_COSINE above the horizon). It acts where both directions lie within 1e-6
+# of the horizon, where it moves Schlick's weight (1 - l.h)^5 by < 3e-6 and bounds
+# Kelemen's clearcoat visibility 1 / (4 (l.h)^2) by 1e12, and below the horizon,
+# where the values are masked out: it keeps the derivatives of the
+# sqrt and the rsqrt (~ |v + l|^-3 = 1e18) finite in float32 for those lanes,
+# whose zero cotangent would otherwise meet an infinity (0 * inf = NaN) at v = -l.
 _MIN_HALF_VECTOR_LENGTH2 = 1e-12
+
+# Common factor 2^100 of the numerator and the denominator of the default model's
+# D V quotient (exact: a power of two). At the grazing mirror configuration and the
+# minimum roughness the unscaled denominator pi (alpha^2 (n.hv)^2 + |n x hv|^2)^2 V_den
+# falls to ~3e-42, below float32's smallest normal number (1.2e-38, flushed to zero
+# on the CPU); scaled it spans [~4e-12, ~5e32], inside float32's range, and so does
+# the numerator ([~40, ~1e31]). Formats with a narrower exponent range (float16) are
+# left unscaled.
+_DV_SCALE = 2.0**100
+
+# Largest exponent tan^2(theta_h) / alpha^2 for which the Beckmann NDF is evaluated;
+# beyond it the NDF is set to zero. Its value there, exp(-t) t^2 alpha^2 / (pi
+# sin^4) <= 1.2e-40 /sr at t = 100, is below float32's smallest normal number (the
+# CPU flushes such results to zero anyway) and far below any float64 quantity of
+# interest.
+_BECKMANN_MAX_EXPONENT = 100.0
 
 # Smallest |sin(theta)| for which tan(theta) is formed in the Beckmann Lambda; below
 # it the direction is the normal, Lambda = 0 and the formula's 1/sin is avoided.
@@ -326,18 +358,26 @@ def ndf_ggx(
 
 
 def _ndf_ggx_ratio(
-    c: Array, alpha: Array, s2: Array, *, length2: Array | None = None
+    c: Array,
+    alpha: Array,
+    s2: Array,
+    *,
+    length2: Array | None = None,
+    scale: float = 1.0,
 ) -> tuple[Array, Array]:
     # GGX as numerator and denominator: the model multiplies the denominators of
     # D and V and divides once (one division per sample instead of two, which
     # also lets XLA fuse the whole specular term into one loop). With `length2`,
     # c = n.(v + l) and s2 = |n x (v + l)|^2 belong to the unnormalised half
     # vector of squared length `length2`: numerator and denominator are then both
-    # scaled by length2^2, and no 1/|v + l| is needed at all.
+    # scaled by length2^2, and no 1/|v + l| is needed at all. Both are multiplied
+    # by `scale`, first, so that no partial product is tiny: reverse mode gives a
+    # factor x of a quotient q the cotangent ~q / x, which overflows for x ~1e-29
+    # (a2 length2^2 at the grazing mirror configuration).
     a2 = alpha * alpha
     d = a2 * c * c + s2
-    num = a2 if length2 is None else a2 * length2 * length2
-    return num, math.pi * d * d
+    num = a2 * scale if length2 is None else (a2 * scale) * length2 * length2
+    return num, (math.pi * scale) * d * d
 
 
 def ndf_ggx_anisotropic(
@@ -416,10 +456,17 @@ def ndf_beckmann(
     c = jnp.asarray(n_dot_h)
     a2 = jnp.square(jnp.asarray(alpha))
     s2 = _sin2_from_cos(c) if sin2_theta_h is None else jnp.asarray(sin2_theta_h)
-    positive = c > 0
-    c2 = jnp.where(positive, c * c, jnp.ones_like(c))
+    # Double-where: the lower hemisphere, and the directions far enough from the
+    # peak that the exponential underflows (tan^2 / alpha^2 above the cutoff,
+    # tested without dividing), are computed at h = n and replaced by zero. There
+    # the denominator's c^4 can be so small (cos(theta_h) ~ 1e-6 at grazing angles)
+    # that the derivative of the quotient overflows and meets the exponential's
+    # zero (0 * inf = NaN).
+    keep = (c > 0) & (s2 < _BECKMANN_MAX_EXPONENT * a2 * (c * c))
+    c2 = jnp.where(keep, c * c, jnp.ones_like(c))
+    s2 = jnp.where(keep, s2, jnp.zeros_like(s2))
     value = jnp.exp(-s2 / (c2 * a2)) / (math.pi * a2 * c2 * c2)
-    return jnp.where(positive, value, jnp.zeros_like(value))
+    return jnp.where(keep, value, jnp.zeros_like(value))
 
 
 def ndf_blinn_phong(
@@ -2109,34 +2156,46 @@ def _shading_frame(
     # n x (v + l) are computed with error-free transformations (jaxpbr._math), as
     # if in twice the precision; those are the roundings the model's conditioning
     # amplifies (by 2/alpha near the peak, by 1/(n.v + n.l) at grazing angles).
+    # |v + l|^2 itself only gives l.h = |v + l| / 2 to the Fresnel term, which is
+    # well conditioned, and is formed plainly in both modes.
     if compensated:
         n_dot_v = dot_compensated(n, v)
         n_dot_l = dot_compensated(n, l)
         hv, hv_lo = add_compensated(v, l)
-        len2 = squared_norm(hv) + 2.0 * dot(hv, hv_lo)
         cross2 = squared_norm(cross_compensated(n, hv, hv_lo))
     else:
         n_dot_v = dot(n, v)
         n_dot_l = dot(n, l)
         hv = v + l
-        len2 = squared_norm(hv)
         cross2 = squared_norm(cross(n, hv))
-    len2 = jnp.maximum(len2, _MIN_HALF_VECTOR_LENGTH2)
-    inv_len = jax.lax.rsqrt(len2)
+    len2 = squared_norm(hv)
+    # The terms see the cosines clamped to _MIN_COSINE, and the half vector lifted
+    # along n to match: hv' = hv + delta n (delta the sum of the two clamps, zero
+    # where none acts), so that n.hv' = n.v' + n.l', n x hv' = n x hv and, n being
+    # a unit vector, |hv'|^2 = |n x hv|^2 + (n.hv')^2 describe one vector. Above
+    # the horizon |hv'| >= n.hv' >= 2 _MIN_COSINE, so h' = hv' / |hv'| is a unit
+    # vector however small |v + l| is. Formed from its two components, the length
+    # also costs fewer operations than |v + l|^2, and it keeps GGX's ratio exact at
+    # the peak (|n x hv| = 0 gives D = 1 / (pi alpha^2) however v + l rounded).
+    c_v = jnp.maximum(n_dot_v, _MIN_COSINE)
+    c_l = jnp.maximum(n_dot_l, _MIN_COSINE)
+    c_hv = c_v + c_l
+    len2_c = cross2 + c_hv * c_hv
+    inv_len = jax.lax.rsqrt(jnp.maximum(len2_c, _MIN_HALF_VECTOR_LENGTH2))
     one = jnp.ones_like(n_dot_v)
     # What a caller does not use is removed by XLA (the default model uses the
-    # unnormalised n_dot_hv, cross2 and len2, and no 1/|v + l|).
+    # unnormalised n_dot_hv, cross2_hv and len2_hv, and no 1/|v + l|).
     return {
-        "n_dot_v": jnp.where(mask, n_dot_v, one),
-        "n_dot_l": jnp.where(mask, n_dot_l, one),
-        "n_dot_h": jnp.where(mask, (n_dot_v + n_dot_l) * inv_len, one),
+        "n_dot_v": jnp.where(mask, c_v, one),
+        "n_dot_l": jnp.where(mask, c_l, one),
+        "n_dot_h": jnp.where(mask, c_hv * inv_len, one),
         # Finite everywhere (len2 is clamped), so it needs no mask: leaving it
         # unmasked keeps n out of the Fresnel term's inputs.
-        "l_dot_h": 0.5 * jnp.sqrt(len2),
+        "l_dot_h": 0.5 * jnp.sqrt(jnp.maximum(len2, _MIN_HALF_VECTOR_LENGTH2)),
         "sin2_theta_h": jnp.where(mask, cross2 * (inv_len * inv_len), 0.0 * one),
-        "n_dot_hv": jnp.where(mask, n_dot_v + n_dot_l, one),
+        "n_dot_hv": jnp.where(mask, c_hv, one),
         "cross2_hv": jnp.where(mask, cross2, 0.0 * one),
-        "len2_hv": jnp.where(mask, len2, one),
+        "len2_hv": jnp.where(mask, len2_c, one),
         "hv": hv,
         "inv_len": inv_len,
     }
@@ -2233,14 +2292,20 @@ def _layers(
         vis_fn = _choose("visibility", visibility, VISIBILITY_TERMS)
         # D V as one quotient where the terms have a ratio form (the default
         # GGX + height-correlated Smith): the front mask guarantees a positive
-        # denominator, so the model divides once, by a safe denominator.
+        # denominator, so the model divides once, by a safe denominator. The GGX
+        # ratio is scaled by _DV_SCALE to keep it inside float32's range.
         d_num: Array
         d_den: Array | float
         v_num: Array
         v_den: Array | float
         if ndf == "ggx":
+            scale = _DV_SCALE if jnp.finfo(alpha.dtype).maxexp >= 128 else 1.0
             d_num, d_den = _ndf_ggx_ratio(
-                g["n_dot_hv"], alpha, g["cross2_hv"], length2=g["len2_hv"]
+                g["n_dot_hv"],
+                alpha,
+                g["cross2_hv"],
+                length2=g["len2_hv"],
+                scale=scale,
             )
         elif ndf == "blinn_phong":
             d_num, d_den = ndf_fn(g["n_dot_h"], alpha), 1.0
@@ -2255,9 +2320,12 @@ def _layers(
             v_num, v_den = vis_fn(g["n_dot_v"], g["n_dot_l"], alpha), 1.0
         den = jnp.asarray(d_den * v_den)
         num = d_num * v_num
-        # One division, last: see the note below on the sign of D V.
-        signed_dv = jnp.where(front, num, -jnp.ones_like(num)) / jnp.where(
-            front, den, jnp.ones_like(den)
+        # One division, last: see the note below on the sign of D V. The
+        # quotient's derivative is formed from the quotient (_math.quotient):
+        # JAX's num / den**2 underflows at the grazing mirror configuration.
+        signed_dv = quotient(
+            jnp.where(front, num, -jnp.ones_like(num)),
+            jnp.where(front, den, jnp.ones_like(den)),
         )
 
     # The front mask is carried by the sign of D V from here on (D V >= 0 in
