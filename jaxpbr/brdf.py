@@ -1873,6 +1873,14 @@ def check_material(material: Material) -> None:
 # --------------------------------------------------------------------------------
 
 
+def _above_horizon(n_dot_v: Array, n_dot_l: Array) -> Array:
+    # n.v > 0 and n.l > 0, written as "not min(n.v, n.l) <= 0": the minimum
+    # propagates NaN, so a NaN cosine counts as above the horizon whatever the
+    # other one is, and the NaN reaches the result instead of being replaced by
+    # the lower hemisphere's zero.
+    return ~(jnp.minimum(n_dot_v, n_dot_l) <= 0)
+
+
 def _choose(kind: str, name: str, table: dict[str, Any] | tuple[str, ...]) -> Any:
     if name not in table:
         valid = ", ".join(sorted(table))
@@ -1930,7 +1938,7 @@ def specular_lobe(
         D = ndf_fn(n_dot_h, alpha, sin2_theta_h=sin2_theta_h)
     V = vis_fn(n_dot_v, n_dot_l, alpha)
     F = fresnel_schlick(jnp.asarray(l_dot_h)[..., None], f0, f90=f90)
-    front = (jnp.asarray(n_dot_v) > 0) & (jnp.asarray(n_dot_l) > 0)
+    front = _above_horizon(jnp.asarray(n_dot_v), jnp.asarray(n_dot_l))
     return jnp.where(front, D * V, 0.0)[..., None] * F
 
 
@@ -1965,7 +1973,7 @@ def diffuse_lobe(
     """
     term = _choose("diffuse term", diffuse, DIFFUSE_TERMS)
     value = term(n_dot_v, n_dot_l, l_dot_h, alpha)
-    front = (jnp.asarray(n_dot_v) > 0) & (jnp.asarray(n_dot_l) > 0)
+    front = _above_horizon(jnp.asarray(n_dot_v), jnp.asarray(n_dot_l))
     return jnp.where(front, value, 0.0)[..., None] * jnp.asarray(diffuse_color)
 
 
@@ -2013,7 +2021,7 @@ def clearcoat_lobe(
     _choose("mixing mode", mixing, MIXING_MODES)
     cc = jnp.asarray(clearcoat)
     D = ndf_ggx(n_dot_h, alpha, sin2_theta_h=sin2_theta_h)
-    front = (jnp.asarray(n_dot_v) > 0) & (jnp.asarray(n_dot_l) > 0)
+    front = _above_horizon(jnp.asarray(n_dot_v), jnp.asarray(n_dot_l))
     if mixing == "filament":
         Fc = cc * fresnel_schlick(l_dot_h, _CLEARCOAT_F0)
         V = visibility_kelemen(l_dot_h)
@@ -2150,7 +2158,8 @@ def _shading_frame(
     # above _MIN_HALF_VECTOR_LENGTH2), and replaced outside `mask` by those of
     # n = v = l = +z, where every term is smooth; the caller selects its result
     # to zero there. Neither the value nor the gradient is then NaN at n.v = 0,
-    # n.l <= 0, v = -l or zero-length vectors. Substituting the scalars rather
+    # n.l <= 0, v = -l or zero-length vectors. `mask` is also true where a cosine
+    # is NaN, which then reaches the result. Substituting the scalars rather
     # than the vectors keeps XLA from materialising three (..., 3) copies.
     # compensated=True (precision="compensated"): the two dot products, v + l and
     # n x (v + l) are computed with error-free transformations (jaxpbr._math), as
@@ -2236,8 +2245,7 @@ def _layers(
     if compensated:
         raw_n_dot_v = dot_compensated(n, v)
         raw_n_dot_l = dot_compensated(n, l)
-    front = (raw_n_dot_v > 0) & (raw_n_dot_l > 0)
-    fm = front[..., None]
+    front = _above_horizon(raw_n_dot_v, raw_n_dot_l)
     g = _shading_frame(n, v, l, front, compensated=compensated)
     alpha = perceptual_roughness_to_alpha(m.perceptual_roughness)
 
@@ -2287,6 +2295,11 @@ def _layers(
             ab,
         )
         signed_dv = jnp.where(front, D * V, -jnp.ones_like(D))
+        # The terms' own masks would replace a NaN by zero: NaN directions, and a
+        # NaN tangent below the horizon too, are made to propagate here.
+        nan_in = jnp.isnan(jnp.minimum(raw_n_dot_v, raw_n_dot_l))
+        nan_in = nan_in | jnp.isnan(squared_norm(tangent))
+        signed_dv = jnp.where(nan_in, jnp.full_like(D, jnp.nan), signed_dv)
     else:
         ndf_fn = _choose("ndf", ndf, NDFS)
         vis_fn = _choose("visibility", visibility, VISIBILITY_TERMS)
@@ -2327,6 +2340,12 @@ def _layers(
             jnp.where(front, num, -jnp.ones_like(num)),
             jnp.where(front, den, jnp.ones_like(den)),
         )
+        if ndf != "ggx" and visibility != "smith_ggx_correlated":
+            # Both terms are evaluated by their public functions, whose masks
+            # replace a NaN cosine by zero; elsewhere a NaN direction reaches
+            # D V by arithmetic alone.
+            nan_in = jnp.isnan(jnp.minimum(raw_n_dot_v, raw_n_dot_l))
+            signed_dv = jnp.where(nan_in, jnp.full_like(num, jnp.nan), signed_dv)
 
     # The front mask is carried by the sign of D V from here on (D V >= 0 in
     # front, -1 outside), so that the final per-channel combination reads one
@@ -2334,8 +2353,9 @@ def _layers(
     # n.v and n.l: XLA materialises the result of the division (an expensive op)
     # and recomputes cheap ops such as this mask in the consumer, so the mask must
     # be inside the division. Worth ~20 % of the default model's throughput
-    # (benchmarks/README.md); values and gradients are unchanged.
-    front = signed_dv >= 0
+    # (benchmarks/README.md); values and gradients are unchanged. A NaN D V (from
+    # a NaN direction) counts as in front, so that it propagates.
+    front = ~(signed_dv < 0)
     fm = front[..., None]
     DV = jnp.where(front, signed_dv, jnp.zeros_like(signed_dv))
 
@@ -2432,7 +2452,7 @@ def _layers(
         nc = n if clearcoat_normal is None else clearcoat_normal
         c_nv = dot(nc, v)
         c_nl = dot(nc, l)
-        c_front = (c_nv > 0) & (c_nl > 0)
+        c_front = _above_horizon(c_nv, c_nl)
         gc = _shading_frame(nc, v, l, c_front, compensated=compensated)
         cc_alpha = perceptual_roughness_to_alpha(
             _companion(m.clearcoat_perceptual_roughness)
@@ -2447,6 +2467,9 @@ def _layers(
             sin2_theta_h=gc["sin2_theta_h"],
             mixing=mixing,
         )
+        # The lobe's NDF replaces a NaN cosine by zero: propagate it.
+        c_nan = jnp.isnan(jnp.minimum(c_nv, c_nl))
+        lobe = jnp.where(c_nan, jnp.full_like(lobe, jnp.nan), lobe)
         base = base * jnp.where(c_front, attenuation, 1.0)[..., None]
         coat = jnp.broadcast_to(jnp.where(c_front, lobe, 0.0)[..., None], base.shape)
         coat_nl = jnp.where(c_front, c_nl, 0.0)
