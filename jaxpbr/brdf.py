@@ -5,7 +5,8 @@ Conventions (stated once, here, and used by the whole package):
 * Directions ``n, v, l, h`` are **unit** vectors of shape ``(..., 3)`` that point
   **away** from the surface: ``n`` the shading normal, ``v`` towards the viewer,
   ``l`` towards the light, ``h = normalize(v + l)`` the half vector. They broadcast
-  over their leading axes; nothing here normalises its inputs.
+  over their leading axes; nothing here normalises its inputs (see the domain of
+  the models below).
 * Cosines are named after their vectors: ``n_dot_v``, ``n_dot_l``, ``n_dot_h``,
   ``l_dot_h`` (``= v_dot_h``), with shape ``(...)``.
 * ``perceptual_roughness`` in ``[0, 1]`` is what users set; ``alpha =
@@ -30,6 +31,37 @@ The default model is Filament's standard model,
 
 with GGX ``D``, height-correlated Smith ``V`` and Schlick ``F``; glTF 2.0's
 Fresnel-weighted mix (Appendix B) is the option ``mixing="gltf"``.
+
+Domain of the models (:func:`evaluate`, :func:`evaluate_cosine`,
+:func:`shade_punctual`): unit (or zero) directions, material fields in their
+documented ranges, a finite light radiance ``>= 0``, every option. Over all of it
+their values and gradients are finite, in float32 too. At its edges:
+
+* Directions are used as given, **not normalised** (normalising inside would cost
+  the default model much of its throughput; docs/error_handling.md). A vector of
+  another length describes another configuration and gives a wrong value; unit to
+  the working precision is what is assumed.
+* A zero ``n``, ``v`` or ``l`` gives exactly 0 with an exactly zero gradient, as
+  does any ``v`` or ``l`` below the horizon (``n.v <= 0`` or ``n.l <= 0``; the
+  diffuse transmission is the one lobe for ``l`` below). A zero
+  ``clearcoat_normal`` switches the clearcoat lobe off and leaves the base
+  unattenuated. A zero ``tangent``, or one parallel to ``n``, leaves the
+  anisotropy frame undefined: the value is finite but meaningless.
+* A NaN in any direction (``n``, ``v``, ``l``, ``clearcoat_normal``, and the
+  ``tangent`` of an anisotropic material) makes every channel of the result NaN.
+* Towards the grazing mirror configuration (``v`` and ``l`` both at the horizon,
+  ``h = n``) the visibility grows like ``1 / (alpha (n.v + n.l))`` without bound.
+  The terms of the models therefore see ``n.v`` and ``n.l`` clamped to at least
+  ``1e-6`` (and the half vector moved to match), which keeps ``f_r`` below
+  ``~1e13`` /sr (``~1e17`` with the clearcoat of ``mixing="filament"``, whose
+  Kelemen visibility ``1 / (4 (l.h)^2)`` is bounded by a minimum ``|v + l|`` of
+  1e-6 instead) and its float32 gradients far inside float32's range; the clamp
+  only lowers ``V``, within 1e-6 rad of the horizon. The cosine factors of
+  :func:`evaluate_cosine` and :func:`shade_punctual` are not clamped.
+* Perceptual roughness below :data:`MIN_PERCEPTUAL_ROUGHNESS` is raised to it, with
+  a zero gradient.
+
+The public terms and lobes take their cosines as given and state their own domains.
 """
 
 from __future__ import annotations
@@ -443,7 +475,9 @@ def ndf_beckmann(
         sin2_theta_h: Optional ``sin^2(theta_h)`` (see :func:`ndf_ggx`).
 
     Returns:
-        ``D`` in 1/sr, normalised like :func:`ndf_ggx`.
+        ``D`` in 1/sr, normalised like :func:`ndf_ggx`; exactly zero (with a zero
+        gradient) where ``tan^2(theta_h) / alpha^2 > 100``, where it is below
+        ``1.2e-40``.
 
     References:
         Beckmann, Spizzichino. "The Scattering of Electromagnetic Waves from Rough
@@ -2637,11 +2671,14 @@ def evaluate(
 
     Args:
         material: A metallic-roughness or specular-glossiness material.
-        n: Unit shading normal.
-        v: Unit direction towards the viewer.
-        l: Unit direction towards the light.
-        tangent: Tangent (needed for anisotropy); orthogonalised against ``n``.
-        clearcoat_normal: Unit normal of the clearcoat layer.
+        n: Unit shading normal, or zero (the result is then 0). Not normalised:
+            see the domain of the models in the module docstring.
+        v: Unit direction towards the viewer, or zero (the result is then 0).
+        l: Unit direction towards the light, or zero (the result is then 0).
+        tangent: Tangent (needed for anisotropy, unused otherwise); any length,
+            it is orthogonalised against ``n`` and normalised.
+        clearcoat_normal: Unit normal of the clearcoat layer (defaults to ``n``);
+            zero switches the clearcoat lobe off.
         ndf: Name in :data:`NDFS`.
         visibility: Name in :data:`VISIBILITY_TERMS`.
         fresnel: ``"schlick"`` or ``"dielectric"`` (exact dielectric Fresnel).
@@ -2655,13 +2692,21 @@ def evaluate(
             ``visibility``), needed by the compensated modes.
 
     Returns:
-        RGB ``f_r``; its dtype is the common float dtype of the inputs.
+        RGB ``f_r``; its dtype is the common float dtype of the inputs. Finite
+        over the whole domain (module docstring), up to ``~1e13`` (``~1e17``
+        with a Filament clearcoat) at the grazing mirror configuration of the
+        smoothest material; exactly 0 below the horizon and for zero
+        directions; NaN (every channel) if a direction holds a NaN.
 
     Gradient contract:
-        Differentiable in every material field and direction. Exactly zero
-        gradient where the value is clamped to zero (below the horizon) and in
-        perceptual roughness below :data:`MIN_PERCEPTUAL_ROUGHNESS`; finite
-        everywhere, including ``v = -l`` and zero-length vectors.
+        Differentiable in every material field and direction, the directions as
+        given (a gradient along ``v`` changes its length too; project it out for
+        a unit-sphere parameterisation). Exactly zero gradient where the value is
+        clamped to zero (below the horizon, zero directions), in perceptual
+        roughness below :data:`MIN_PERCEPTUAL_ROUGHNESS`, and in ``n.v`` or
+        ``n.l`` below the ``1e-6`` clamp of the terms; finite everywhere in the
+        domain, in float32 too, including grazing mirror configurations, ``v =
+        -l`` and zero-length vectors.
 
     References:
         Guy, Agopian. "Physically Based Rendering in Filament", section 4.
@@ -2734,11 +2779,11 @@ def evaluate_cosine(
 
     Args:
         material: A metallic-roughness or specular-glossiness material.
-        n: Unit shading normal.
-        v: Unit direction towards the viewer.
-        l: Unit direction towards the light.
+        n: Unit shading normal, or zero (see :func:`evaluate`).
+        v: Unit direction towards the viewer, or zero.
+        l: Unit direction towards the light, or zero.
         tangent: Tangent (needed for anisotropy).
-        clearcoat_normal: Unit normal of the clearcoat layer.
+        clearcoat_normal: Unit normal of the clearcoat layer, or zero (no coat).
         ndf: Name in :data:`NDFS`.
         visibility: Name in :data:`VISIBILITY_TERMS`.
         fresnel: ``"schlick"`` or ``"dielectric"``.
@@ -2751,11 +2796,12 @@ def evaluate_cosine(
             compensated modes.
 
     Returns:
-        RGB ``f_r cos`` in 1/sr.
+        RGB ``f_r cos`` in 1/sr: finite over the whole domain, 0 and NaN as
+        :func:`evaluate`.
 
     Gradient contract:
-        As :func:`evaluate`; the cosines are clamped with a zero gradient below
-        the horizon.
+        As :func:`evaluate`; the cosine factors are clamped with a zero gradient
+        below the horizon (and not clamped above it).
 
     Examples:
         >>> m = MetallicRoughnessMaterial(
@@ -2825,14 +2871,15 @@ def shade_punctual(
 
     Args:
         material: A metallic-roughness or specular-glossiness material.
-        n: Unit shading normal.
-        v: Unit direction towards the viewer.
-        l: Unit direction towards the light.
+        n: Unit shading normal, or zero (see :func:`evaluate`).
+        v: Unit direction towards the viewer, or zero.
+        l: Unit direction towards the light, or zero.
         light_radiance: The light's radiance integrated over its (delta) solid
             angle: the RGB irradiance ``E_perp`` it delivers at normal incidence
-            (for a point light, intensity times attenuation ``1/d^2``).
+            (for a point light, intensity times attenuation ``1/d^2``); finite
+            and ``>= 0``.
         tangent: Tangent (needed for anisotropy).
-        clearcoat_normal: Unit normal of the clearcoat layer.
+        clearcoat_normal: Unit normal of the clearcoat layer, or zero (no coat).
         ndf: Name in :data:`NDFS`.
         visibility: Name in :data:`VISIBILITY_TERMS`.
         fresnel: ``"schlick"`` or ``"dielectric"``.
@@ -2845,7 +2892,8 @@ def shade_punctual(
             compensated modes.
 
     Returns:
-        RGB outgoing radiance in the units of ``light_radiance`` per sr.
+        RGB outgoing radiance in the units of ``light_radiance`` per sr; finite,
+        0 and NaN as :func:`evaluate_cosine` (times the radiance).
 
     Gradient contract:
         As :func:`evaluate`, and linear in ``light_radiance``.
