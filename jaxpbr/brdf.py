@@ -5,7 +5,8 @@ Conventions (stated once, here, and used by the whole package):
 * Directions ``n, v, l, h`` are **unit** vectors of shape ``(..., 3)`` that point
   **away** from the surface: ``n`` the shading normal, ``v`` towards the viewer,
   ``l`` towards the light, ``h = normalize(v + l)`` the half vector. They broadcast
-  over their leading axes; nothing here normalises its inputs.
+  over their leading axes; nothing here normalises its inputs (see the domain of
+  the models below).
 * Cosines are named after their vectors: ``n_dot_v``, ``n_dot_l``, ``n_dot_h``,
   ``l_dot_h`` (``= v_dot_h``), with shape ``(...)``.
 * ``perceptual_roughness`` in ``[0, 1]`` is what users set; ``alpha =
@@ -30,6 +31,37 @@ The default model is Filament's standard model,
 
 with GGX ``D``, height-correlated Smith ``V`` and Schlick ``F``; glTF 2.0's
 Fresnel-weighted mix (Appendix B) is the option ``mixing="gltf"``.
+
+Domain of the models (:func:`evaluate`, :func:`evaluate_cosine`,
+:func:`shade_punctual`): unit (or zero) directions, material fields in their
+documented ranges, a finite light radiance ``>= 0``, every option. Over all of it
+their values and gradients are finite, in float32 too. At its edges:
+
+* Directions are used as given, **not normalised** (normalising inside would cost
+  the default model much of its throughput; docs/error_handling.md). A vector of
+  another length describes another configuration and gives a wrong value; unit to
+  the working precision is what is assumed.
+* A zero ``n``, ``v`` or ``l`` gives exactly 0 with an exactly zero gradient, as
+  does any ``v`` or ``l`` below the horizon (``n.v <= 0`` or ``n.l <= 0``; the
+  diffuse transmission is the one lobe for ``l`` below). A zero
+  ``clearcoat_normal`` switches the clearcoat lobe off and leaves the base
+  unattenuated. A zero ``tangent``, or one parallel to ``n``, leaves the
+  anisotropy frame undefined: the value is finite but meaningless.
+* A NaN in any direction (``n``, ``v``, ``l``, ``clearcoat_normal``, and the
+  ``tangent`` of an anisotropic material) makes every channel of the result NaN.
+* Towards the grazing mirror configuration (``v`` and ``l`` both at the horizon,
+  ``h = n``) the visibility grows like ``1 / (alpha (n.v + n.l))`` without bound.
+  The terms of the models therefore see ``n.v`` and ``n.l`` clamped to at least
+  ``1e-6`` (and the half vector moved to match), which keeps ``f_r`` below
+  ``~1e13`` /sr (``~1e17`` with the clearcoat of ``mixing="filament"``, whose
+  Kelemen visibility ``1 / (4 (l.h)^2)`` is bounded by a minimum ``|v + l|`` of
+  1e-6 instead) and its float32 gradients far inside float32's range; the clamp
+  only lowers ``V``, within 1e-6 rad of the horizon. The cosine factors of
+  :func:`evaluate_cosine` and :func:`shade_punctual` are not clamped.
+* Perceptual roughness below :data:`MIN_PERCEPTUAL_ROUGHNESS` is raised to it, with
+  a zero gradient.
+
+The public terms and lobes take their cosines as given and state their own domains.
 """
 
 from __future__ import annotations
@@ -51,6 +83,7 @@ from jaxpbr._math import (
     cross_compensated,
     dot,
     dot_compensated,
+    quotient,
     safe_div,
     safe_normalize,
     safe_sqrt,
@@ -131,12 +164,43 @@ _CLEARCOAT_F0 = 0.04
 # which was fitted for r in [0.07, 1] only (Dassault Enterprise PBR 2021x, sheen).
 _MIN_SHEEN_ALPHA = 0.07
 
-# Smallest squared length of ``v + l`` used in 1/|v + l|. Above the horizon the
-# length is >= n.v + n.l, so the clamp only acts where both directions lie within
-# 1e-6 of the horizon (where f cos -> 0 anyway). It keeps the derivative of the
-# rsqrt (~ |v + l|^-3 = 1e18) finite in float32 for masked-out lanes, whose zero
-# cotangent would otherwise meet an infinity (0 * inf = NaN) at v = -l.
+# Smallest cosine n.v or n.l that the terms of the model (evaluate and friends) see
+# above the horizon; the public terms themselves take their cosines as given, and
+# the cosine factor of evaluate_cosine is never clamped. Towards the grazing mirror
+# configuration (v and l both at the horizon, h = n) the visibility grows like
+# 1 / (alpha (n.v + n.l)) and its derivatives like the square of that, without bound;
+# from 1e-6 on, D V stays below ~1e13 /sr and every float32 derivative of the
+# model (through the intermediate quantities of reverse mode) below ~1e30, with a
+# margin of ~1e8 under float32's 3.4e38 for the cotangents a caller multiplies in.
+# It is ~1e-6 rad from the horizon, below the resolution of any normal map, and
+# only lowers V (reciprocally: both cosines are clamped alike).
+_MIN_COSINE = 1e-6
+
+# Smallest squared length of the half vector used in l.h = |v + l| / 2 and in
+# 1/|v + l| (of the lifted half vector, see _shading_frame, whose length is >=
+# 2 _MIN_COSINE above the horizon). It acts where both directions lie within 1e-6
+# of the horizon, where it moves Schlick's weight (1 - l.h)^5 by < 3e-6 and bounds
+# Kelemen's clearcoat visibility 1 / (4 (l.h)^2) by 1e12, and below the horizon,
+# where the values are masked out: it keeps the derivatives of the
+# sqrt and the rsqrt (~ |v + l|^-3 = 1e18) finite in float32 for those lanes,
+# whose zero cotangent would otherwise meet an infinity (0 * inf = NaN) at v = -l.
 _MIN_HALF_VECTOR_LENGTH2 = 1e-12
+
+# Common factor 2^100 of the numerator and the denominator of the default model's
+# D V quotient (exact: a power of two). At the grazing mirror configuration and the
+# minimum roughness the unscaled denominator pi (alpha^2 (n.hv)^2 + |n x hv|^2)^2 V_den
+# falls to ~3e-42, below float32's smallest normal number (1.2e-38, flushed to zero
+# on the CPU); scaled it spans [~4e-12, ~5e32], inside float32's range, and so does
+# the numerator ([~40, ~1e31]). Formats with a narrower exponent range (float16) are
+# left unscaled.
+_DV_SCALE = 2.0**100
+
+# Largest exponent tan^2(theta_h) / alpha^2 for which the Beckmann NDF is evaluated;
+# beyond it the NDF is set to zero. Its value there, exp(-t) t^2 alpha^2 / (pi
+# sin^4) <= 1.2e-40 /sr at t = 100, is below float32's smallest normal number (the
+# CPU flushes such results to zero anyway) and far below any float64 quantity of
+# interest.
+_BECKMANN_MAX_EXPONENT = 100.0
 
 # Smallest |sin(theta)| for which tan(theta) is formed in the Beckmann Lambda; below
 # it the direction is the normal, Lambda = 0 and the formula's 1/sin is avoided.
@@ -326,18 +390,26 @@ def ndf_ggx(
 
 
 def _ndf_ggx_ratio(
-    c: Array, alpha: Array, s2: Array, *, length2: Array | None = None
+    c: Array,
+    alpha: Array,
+    s2: Array,
+    *,
+    length2: Array | None = None,
+    scale: float = 1.0,
 ) -> tuple[Array, Array]:
     # GGX as numerator and denominator: the model multiplies the denominators of
     # D and V and divides once (one division per sample instead of two, which
     # also lets XLA fuse the whole specular term into one loop). With `length2`,
     # c = n.(v + l) and s2 = |n x (v + l)|^2 belong to the unnormalised half
     # vector of squared length `length2`: numerator and denominator are then both
-    # scaled by length2^2, and no 1/|v + l| is needed at all.
+    # scaled by length2^2, and no 1/|v + l| is needed at all. Both are multiplied
+    # by `scale`, first, so that no partial product is tiny: reverse mode gives a
+    # factor x of a quotient q the cotangent ~q / x, which overflows for x ~1e-29
+    # (a2 length2^2 at the grazing mirror configuration).
     a2 = alpha * alpha
     d = a2 * c * c + s2
-    num = a2 if length2 is None else a2 * length2 * length2
-    return num, math.pi * d * d
+    num = a2 * scale if length2 is None else (a2 * scale) * length2 * length2
+    return num, (math.pi * scale) * d * d
 
 
 def ndf_ggx_anisotropic(
@@ -403,7 +475,9 @@ def ndf_beckmann(
         sin2_theta_h: Optional ``sin^2(theta_h)`` (see :func:`ndf_ggx`).
 
     Returns:
-        ``D`` in 1/sr, normalised like :func:`ndf_ggx`.
+        ``D`` in 1/sr, normalised like :func:`ndf_ggx`; exactly zero (with a zero
+        gradient) where ``tan^2(theta_h) / alpha^2 > 100``, where it is below
+        ``1.2e-40``.
 
     References:
         Beckmann, Spizzichino. "The Scattering of Electromagnetic Waves from Rough
@@ -416,10 +490,17 @@ def ndf_beckmann(
     c = jnp.asarray(n_dot_h)
     a2 = jnp.square(jnp.asarray(alpha))
     s2 = _sin2_from_cos(c) if sin2_theta_h is None else jnp.asarray(sin2_theta_h)
-    positive = c > 0
-    c2 = jnp.where(positive, c * c, jnp.ones_like(c))
+    # Double-where: the lower hemisphere, and the directions far enough from the
+    # peak that the exponential underflows (tan^2 / alpha^2 above the cutoff,
+    # tested without dividing), are computed at h = n and replaced by zero. There
+    # the denominator's c^4 can be so small (cos(theta_h) ~ 1e-6 at grazing angles)
+    # that the derivative of the quotient overflows and meets the exponential's
+    # zero (0 * inf = NaN).
+    keep = (c > 0) & (s2 < _BECKMANN_MAX_EXPONENT * a2 * (c * c))
+    c2 = jnp.where(keep, c * c, jnp.ones_like(c))
+    s2 = jnp.where(keep, s2, jnp.zeros_like(s2))
     value = jnp.exp(-s2 / (c2 * a2)) / (math.pi * a2 * c2 * c2)
-    return jnp.where(positive, value, jnp.zeros_like(value))
+    return jnp.where(keep, value, jnp.zeros_like(value))
 
 
 def ndf_blinn_phong(
@@ -1826,6 +1907,14 @@ def check_material(material: Material) -> None:
 # --------------------------------------------------------------------------------
 
 
+def _above_horizon(n_dot_v: Array, n_dot_l: Array) -> Array:
+    # n.v > 0 and n.l > 0, written as "not min(n.v, n.l) <= 0": the minimum
+    # propagates NaN, so a NaN cosine counts as above the horizon whatever the
+    # other one is, and the NaN reaches the result instead of being replaced by
+    # the lower hemisphere's zero.
+    return ~(jnp.minimum(n_dot_v, n_dot_l) <= 0)
+
+
 def _choose(kind: str, name: str, table: dict[str, Any] | tuple[str, ...]) -> Any:
     if name not in table:
         valid = ", ".join(sorted(table))
@@ -1883,7 +1972,7 @@ def specular_lobe(
         D = ndf_fn(n_dot_h, alpha, sin2_theta_h=sin2_theta_h)
     V = vis_fn(n_dot_v, n_dot_l, alpha)
     F = fresnel_schlick(jnp.asarray(l_dot_h)[..., None], f0, f90=f90)
-    front = (jnp.asarray(n_dot_v) > 0) & (jnp.asarray(n_dot_l) > 0)
+    front = _above_horizon(jnp.asarray(n_dot_v), jnp.asarray(n_dot_l))
     return jnp.where(front, D * V, 0.0)[..., None] * F
 
 
@@ -1918,7 +2007,7 @@ def diffuse_lobe(
     """
     term = _choose("diffuse term", diffuse, DIFFUSE_TERMS)
     value = term(n_dot_v, n_dot_l, l_dot_h, alpha)
-    front = (jnp.asarray(n_dot_v) > 0) & (jnp.asarray(n_dot_l) > 0)
+    front = _above_horizon(jnp.asarray(n_dot_v), jnp.asarray(n_dot_l))
     return jnp.where(front, value, 0.0)[..., None] * jnp.asarray(diffuse_color)
 
 
@@ -1966,7 +2055,7 @@ def clearcoat_lobe(
     _choose("mixing mode", mixing, MIXING_MODES)
     cc = jnp.asarray(clearcoat)
     D = ndf_ggx(n_dot_h, alpha, sin2_theta_h=sin2_theta_h)
-    front = (jnp.asarray(n_dot_v) > 0) & (jnp.asarray(n_dot_l) > 0)
+    front = _above_horizon(jnp.asarray(n_dot_v), jnp.asarray(n_dot_l))
     if mixing == "filament":
         Fc = cc * fresnel_schlick(l_dot_h, _CLEARCOAT_F0)
         V = visibility_kelemen(l_dot_h)
@@ -2103,40 +2192,53 @@ def _shading_frame(
     # above _MIN_HALF_VECTOR_LENGTH2), and replaced outside `mask` by those of
     # n = v = l = +z, where every term is smooth; the caller selects its result
     # to zero there. Neither the value nor the gradient is then NaN at n.v = 0,
-    # n.l <= 0, v = -l or zero-length vectors. Substituting the scalars rather
+    # n.l <= 0, v = -l or zero-length vectors. `mask` is also true where a cosine
+    # is NaN, which then reaches the result. Substituting the scalars rather
     # than the vectors keeps XLA from materialising three (..., 3) copies.
     # compensated=True (precision="compensated"): the two dot products, v + l and
     # n x (v + l) are computed with error-free transformations (jaxpbr._math), as
     # if in twice the precision; those are the roundings the model's conditioning
     # amplifies (by 2/alpha near the peak, by 1/(n.v + n.l) at grazing angles).
+    # |v + l|^2 itself only gives l.h = |v + l| / 2 to the Fresnel term, which is
+    # well conditioned, and is formed plainly in both modes.
     if compensated:
         n_dot_v = dot_compensated(n, v)
         n_dot_l = dot_compensated(n, l)
         hv, hv_lo = add_compensated(v, l)
-        len2 = squared_norm(hv) + 2.0 * dot(hv, hv_lo)
         cross2 = squared_norm(cross_compensated(n, hv, hv_lo))
     else:
         n_dot_v = dot(n, v)
         n_dot_l = dot(n, l)
         hv = v + l
-        len2 = squared_norm(hv)
         cross2 = squared_norm(cross(n, hv))
-    len2 = jnp.maximum(len2, _MIN_HALF_VECTOR_LENGTH2)
-    inv_len = jax.lax.rsqrt(len2)
+    len2 = squared_norm(hv)
+    # The terms see the cosines clamped to _MIN_COSINE, and the half vector lifted
+    # along n to match: hv' = hv + delta n (delta the sum of the two clamps, zero
+    # where none acts), so that n.hv' = n.v' + n.l', n x hv' = n x hv and, n being
+    # a unit vector, |hv'|^2 = |n x hv|^2 + (n.hv')^2 describe one vector. Above
+    # the horizon |hv'| >= n.hv' >= 2 _MIN_COSINE, so h' = hv' / |hv'| is a unit
+    # vector however small |v + l| is. Formed from its two components, the length
+    # also costs fewer operations than |v + l|^2, and it keeps GGX's ratio exact at
+    # the peak (|n x hv| = 0 gives D = 1 / (pi alpha^2) however v + l rounded).
+    c_v = jnp.maximum(n_dot_v, _MIN_COSINE)
+    c_l = jnp.maximum(n_dot_l, _MIN_COSINE)
+    c_hv = c_v + c_l
+    len2_c = cross2 + c_hv * c_hv
+    inv_len = jax.lax.rsqrt(jnp.maximum(len2_c, _MIN_HALF_VECTOR_LENGTH2))
     one = jnp.ones_like(n_dot_v)
     # What a caller does not use is removed by XLA (the default model uses the
-    # unnormalised n_dot_hv, cross2 and len2, and no 1/|v + l|).
+    # unnormalised n_dot_hv, cross2_hv and len2_hv, and no 1/|v + l|).
     return {
-        "n_dot_v": jnp.where(mask, n_dot_v, one),
-        "n_dot_l": jnp.where(mask, n_dot_l, one),
-        "n_dot_h": jnp.where(mask, (n_dot_v + n_dot_l) * inv_len, one),
+        "n_dot_v": jnp.where(mask, c_v, one),
+        "n_dot_l": jnp.where(mask, c_l, one),
+        "n_dot_h": jnp.where(mask, c_hv * inv_len, one),
         # Finite everywhere (len2 is clamped), so it needs no mask: leaving it
         # unmasked keeps n out of the Fresnel term's inputs.
-        "l_dot_h": 0.5 * jnp.sqrt(len2),
+        "l_dot_h": 0.5 * jnp.sqrt(jnp.maximum(len2, _MIN_HALF_VECTOR_LENGTH2)),
         "sin2_theta_h": jnp.where(mask, cross2 * (inv_len * inv_len), 0.0 * one),
-        "n_dot_hv": jnp.where(mask, n_dot_v + n_dot_l, one),
+        "n_dot_hv": jnp.where(mask, c_hv, one),
         "cross2_hv": jnp.where(mask, cross2, 0.0 * one),
-        "len2_hv": jnp.where(mask, len2, one),
+        "len2_hv": jnp.where(mask, len2_c, one),
         "hv": hv,
         "inv_len": inv_len,
     }
@@ -2177,8 +2279,7 @@ def _layers(
     if compensated:
         raw_n_dot_v = dot_compensated(n, v)
         raw_n_dot_l = dot_compensated(n, l)
-    front = (raw_n_dot_v > 0) & (raw_n_dot_l > 0)
-    fm = front[..., None]
+    front = _above_horizon(raw_n_dot_v, raw_n_dot_l)
     g = _shading_frame(n, v, l, front, compensated=compensated)
     alpha = perceptual_roughness_to_alpha(m.perceptual_roughness)
 
@@ -2228,19 +2329,30 @@ def _layers(
             ab,
         )
         signed_dv = jnp.where(front, D * V, -jnp.ones_like(D))
+        # The terms' own masks would replace a NaN by zero: NaN directions, and a
+        # NaN tangent below the horizon too, are made to propagate here.
+        nan_in = jnp.isnan(jnp.minimum(raw_n_dot_v, raw_n_dot_l))
+        nan_in = nan_in | jnp.isnan(squared_norm(tangent))
+        signed_dv = jnp.where(nan_in, jnp.full_like(D, jnp.nan), signed_dv)
     else:
         ndf_fn = _choose("ndf", ndf, NDFS)
         vis_fn = _choose("visibility", visibility, VISIBILITY_TERMS)
         # D V as one quotient where the terms have a ratio form (the default
         # GGX + height-correlated Smith): the front mask guarantees a positive
-        # denominator, so the model divides once, by a safe denominator.
+        # denominator, so the model divides once, by a safe denominator. The GGX
+        # ratio is scaled by _DV_SCALE to keep it inside float32's range.
         d_num: Array
         d_den: Array | float
         v_num: Array
         v_den: Array | float
         if ndf == "ggx":
+            scale = _DV_SCALE if jnp.finfo(alpha.dtype).maxexp >= 128 else 1.0
             d_num, d_den = _ndf_ggx_ratio(
-                g["n_dot_hv"], alpha, g["cross2_hv"], length2=g["len2_hv"]
+                g["n_dot_hv"],
+                alpha,
+                g["cross2_hv"],
+                length2=g["len2_hv"],
+                scale=scale,
             )
         elif ndf == "blinn_phong":
             d_num, d_den = ndf_fn(g["n_dot_h"], alpha), 1.0
@@ -2255,10 +2367,19 @@ def _layers(
             v_num, v_den = vis_fn(g["n_dot_v"], g["n_dot_l"], alpha), 1.0
         den = jnp.asarray(d_den * v_den)
         num = d_num * v_num
-        # One division, last: see the note below on the sign of D V.
-        signed_dv = jnp.where(front, num, -jnp.ones_like(num)) / jnp.where(
-            front, den, jnp.ones_like(den)
+        # One division, last: see the note below on the sign of D V. The
+        # quotient's derivative is formed from the quotient (_math.quotient):
+        # JAX's num / den**2 underflows at the grazing mirror configuration.
+        signed_dv = quotient(
+            jnp.where(front, num, -jnp.ones_like(num)),
+            jnp.where(front, den, jnp.ones_like(den)),
         )
+        if ndf != "ggx" and visibility != "smith_ggx_correlated":
+            # Both terms are evaluated by their public functions, whose masks
+            # replace a NaN cosine by zero; elsewhere a NaN direction reaches
+            # D V by arithmetic alone.
+            nan_in = jnp.isnan(jnp.minimum(raw_n_dot_v, raw_n_dot_l))
+            signed_dv = jnp.where(nan_in, jnp.full_like(num, jnp.nan), signed_dv)
 
     # The front mask is carried by the sign of D V from here on (D V >= 0 in
     # front, -1 outside), so that the final per-channel combination reads one
@@ -2266,8 +2387,9 @@ def _layers(
     # n.v and n.l: XLA materialises the result of the division (an expensive op)
     # and recomputes cheap ops such as this mask in the consumer, so the mask must
     # be inside the division. Worth ~20 % of the default model's throughput
-    # (benchmarks/README.md); values and gradients are unchanged.
-    front = signed_dv >= 0
+    # (benchmarks/README.md); values and gradients are unchanged. A NaN D V (from
+    # a NaN direction) counts as in front, so that it propagates.
+    front = ~(signed_dv < 0)
     fm = front[..., None]
     DV = jnp.where(front, signed_dv, jnp.zeros_like(signed_dv))
 
@@ -2364,7 +2486,7 @@ def _layers(
         nc = n if clearcoat_normal is None else clearcoat_normal
         c_nv = dot(nc, v)
         c_nl = dot(nc, l)
-        c_front = (c_nv > 0) & (c_nl > 0)
+        c_front = _above_horizon(c_nv, c_nl)
         gc = _shading_frame(nc, v, l, c_front, compensated=compensated)
         cc_alpha = perceptual_roughness_to_alpha(
             _companion(m.clearcoat_perceptual_roughness)
@@ -2379,6 +2501,9 @@ def _layers(
             sin2_theta_h=gc["sin2_theta_h"],
             mixing=mixing,
         )
+        # The lobe's NDF replaces a NaN cosine by zero: propagate it.
+        c_nan = jnp.isnan(jnp.minimum(c_nv, c_nl))
+        lobe = jnp.where(c_nan, jnp.full_like(lobe, jnp.nan), lobe)
         base = base * jnp.where(c_front, attenuation, 1.0)[..., None]
         coat = jnp.broadcast_to(jnp.where(c_front, lobe, 0.0)[..., None], base.shape)
         coat_nl = jnp.where(c_front, c_nl, 0.0)
@@ -2546,11 +2671,14 @@ def evaluate(
 
     Args:
         material: A metallic-roughness or specular-glossiness material.
-        n: Unit shading normal.
-        v: Unit direction towards the viewer.
-        l: Unit direction towards the light.
-        tangent: Tangent (needed for anisotropy); orthogonalised against ``n``.
-        clearcoat_normal: Unit normal of the clearcoat layer.
+        n: Unit shading normal, or zero (the result is then 0). Not normalised:
+            see the domain of the models in the module docstring.
+        v: Unit direction towards the viewer, or zero (the result is then 0).
+        l: Unit direction towards the light, or zero (the result is then 0).
+        tangent: Tangent (needed for anisotropy, unused otherwise); any length,
+            it is orthogonalised against ``n`` and normalised.
+        clearcoat_normal: Unit normal of the clearcoat layer (defaults to ``n``);
+            zero switches the clearcoat lobe off.
         ndf: Name in :data:`NDFS`.
         visibility: Name in :data:`VISIBILITY_TERMS`.
         fresnel: ``"schlick"`` or ``"dielectric"`` (exact dielectric Fresnel).
@@ -2564,13 +2692,21 @@ def evaluate(
             ``visibility``), needed by the compensated modes.
 
     Returns:
-        RGB ``f_r``; its dtype is the common float dtype of the inputs.
+        RGB ``f_r``; its dtype is the common float dtype of the inputs. Finite
+        over the whole domain (module docstring), up to ``~1e13`` (``~1e17``
+        with a Filament clearcoat) at the grazing mirror configuration of the
+        smoothest material; exactly 0 below the horizon and for zero
+        directions; NaN (every channel) if a direction holds a NaN.
 
     Gradient contract:
-        Differentiable in every material field and direction. Exactly zero
-        gradient where the value is clamped to zero (below the horizon) and in
-        perceptual roughness below :data:`MIN_PERCEPTUAL_ROUGHNESS`; finite
-        everywhere, including ``v = -l`` and zero-length vectors.
+        Differentiable in every material field and direction, the directions as
+        given (a gradient along ``v`` changes its length too; project it out for
+        a unit-sphere parameterisation). Exactly zero gradient where the value is
+        clamped to zero (below the horizon, zero directions), in perceptual
+        roughness below :data:`MIN_PERCEPTUAL_ROUGHNESS`, and in ``n.v`` or
+        ``n.l`` below the ``1e-6`` clamp of the terms; finite everywhere in the
+        domain, in float32 too, including grazing mirror configurations, ``v =
+        -l`` and zero-length vectors.
 
     References:
         Guy, Agopian. "Physically Based Rendering in Filament", section 4.
@@ -2643,11 +2779,11 @@ def evaluate_cosine(
 
     Args:
         material: A metallic-roughness or specular-glossiness material.
-        n: Unit shading normal.
-        v: Unit direction towards the viewer.
-        l: Unit direction towards the light.
+        n: Unit shading normal, or zero (see :func:`evaluate`).
+        v: Unit direction towards the viewer, or zero.
+        l: Unit direction towards the light, or zero.
         tangent: Tangent (needed for anisotropy).
-        clearcoat_normal: Unit normal of the clearcoat layer.
+        clearcoat_normal: Unit normal of the clearcoat layer, or zero (no coat).
         ndf: Name in :data:`NDFS`.
         visibility: Name in :data:`VISIBILITY_TERMS`.
         fresnel: ``"schlick"`` or ``"dielectric"``.
@@ -2660,11 +2796,12 @@ def evaluate_cosine(
             compensated modes.
 
     Returns:
-        RGB ``f_r cos`` in 1/sr.
+        RGB ``f_r cos`` in 1/sr: finite over the whole domain, 0 and NaN as
+        :func:`evaluate`.
 
     Gradient contract:
-        As :func:`evaluate`; the cosines are clamped with a zero gradient below
-        the horizon.
+        As :func:`evaluate`; the cosine factors are clamped with a zero gradient
+        below the horizon (and not clamped above it).
 
     Examples:
         >>> m = MetallicRoughnessMaterial(
@@ -2734,14 +2871,15 @@ def shade_punctual(
 
     Args:
         material: A metallic-roughness or specular-glossiness material.
-        n: Unit shading normal.
-        v: Unit direction towards the viewer.
-        l: Unit direction towards the light.
+        n: Unit shading normal, or zero (see :func:`evaluate`).
+        v: Unit direction towards the viewer, or zero.
+        l: Unit direction towards the light, or zero.
         light_radiance: The light's radiance integrated over its (delta) solid
             angle: the RGB irradiance ``E_perp`` it delivers at normal incidence
-            (for a point light, intensity times attenuation ``1/d^2``).
+            (for a point light, intensity times attenuation ``1/d^2``); finite
+            and ``>= 0``.
         tangent: Tangent (needed for anisotropy).
-        clearcoat_normal: Unit normal of the clearcoat layer.
+        clearcoat_normal: Unit normal of the clearcoat layer, or zero (no coat).
         ndf: Name in :data:`NDFS`.
         visibility: Name in :data:`VISIBILITY_TERMS`.
         fresnel: ``"schlick"`` or ``"dielectric"``.
@@ -2754,7 +2892,8 @@ def shade_punctual(
             compensated modes.
 
     Returns:
-        RGB outgoing radiance in the units of ``light_radiance`` per sr.
+        RGB outgoing radiance in the units of ``light_radiance`` per sr; finite,
+        0 and NaN as :func:`evaluate_cosine` (times the radiance).
 
     Gradient contract:
         As :func:`evaluate`, and linear in ``light_radiance``.
