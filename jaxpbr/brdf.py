@@ -38,9 +38,10 @@ documented ranges, a finite light radiance ``>= 0``, every option. Over all of i
 their values and gradients are finite, in float32 too. At its edges:
 
 * Directions are used as given, **not normalised** (normalising inside would cost
-  the default model much of its throughput; docs/error_handling.md). A vector of
-  another length describes another configuration and gives a wrong value; unit to
-  the working precision is what is assumed.
+  the default model much of its throughput; docs/error_handling.md). Concrete
+  ``n``, ``v``, ``l`` and ``clearcoat_normal`` whose length is neither 1 (within
+  4e-3) nor 0 raise ``ValueError``; traced ones cannot be checked, and a vector of
+  another length there describes another configuration and gives a wrong value.
 * A zero ``n``, ``v`` or ``l`` gives exactly 0 with an exactly zero gradient, as
   does any ``v`` or ``l`` below the horizon (``n.v <= 0`` or ``n.l <= 0``; the
   diffuse transmission is the one lobe for ``l`` below). A zero
@@ -2155,6 +2156,32 @@ def _check_direction(name: str, x: Any) -> Array:
     return x
 
 
+# Largest |length - 1| of a direction accepted as a unit vector: float16's
+# rounding of a normalised vector is about 1e-3; a direction of the wrong length
+# (2 n, 10 v) is far outside.
+_UNIT_TOLERANCE = 4e-3
+
+
+def _check_unit(name: str, x: Array) -> None:
+    """Refuses a concrete direction that is neither unit length nor zero.
+
+    NaN and zero-length vectors pass (they have a documented result); traced
+    directions cannot be inspected and are used as given.
+    """
+    if not _is_concrete(x):
+        return
+    length = np.sqrt(np.sum(np.square(np.asarray(x, np.float64)), axis=-1))
+    bad = np.abs(length - 1.0) > _UNIT_TOLERANCE
+    bad &= (length != 0.0) & ~np.isnan(length)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = f" at index {index}" if index else ""
+        raise ValueError(
+            f"{name} must be a unit vector (or zero), got length "
+            f"{float(length[index]):.6g}{where}"
+        )
+
+
 def _check_broadcast(
     names_shapes: list[tuple[str, tuple[int, ...]]],
 ) -> tuple[int, ...]:
@@ -2587,6 +2614,10 @@ def _prepare(
         clearcoat_normal = _check_direction("clearcoat_normal", clearcoat_normal)
         shapes.append(("clearcoat_normal", clearcoat_normal.shape[:-1]))
     batch = _check_broadcast(shapes)
+    for name, direction in (("n", n), ("v", v), ("l", l)):
+        _check_unit(name, direction)
+    if clearcoat_normal is not None:
+        _check_unit("clearcoat_normal", clearcoat_normal)
     dtype = jnp.result_type(n, v, l, material.base_color)
 
     # Everything is broadcast to one batch shape up front, so that no operation

@@ -655,3 +655,33 @@ def test_gradients_match_finite_differences_near_the_edges(x64: None) -> None:
             for i in np.flatnonzero(~(np.abs(got - fd) <= tol)):
                 bad.append((names[i], key, label, float(got[i]), float(fd[i])))
     assert not bad, bad
+
+
+def test_directions_of_another_length_raise_when_concrete() -> None:
+    m = brdf.MetallicRoughnessMaterial(
+        base_color=[0.8, 0.5, 0.3], metallic=0.0, perceptual_roughness=0.5
+    )
+    z = jnp.asarray(Z)
+    radiance = jnp.ones(3)
+    with pytest.raises(
+        ValueError, match=r"^n must be a unit vector \(or zero\), got length 2$"
+    ):
+        brdf.evaluate(m, 2.0 * z, z, z)
+    with pytest.raises(ValueError, match=r"^v must .* got length 10 at index \(1,\)$"):
+        brdf.evaluate_cosine(m, z, jnp.stack([z, 10.0 * z]), z)
+    with pytest.raises(ValueError, match=r"^l must be a unit vector"):
+        brdf.shade_punctual(m, z, z, 0.5 * z, radiance)
+    coat = brdf.MetallicRoughnessMaterial(
+        base_color=[0.8, 0.5, 0.3],
+        metallic=0.0,
+        perceptual_roughness=0.5,
+        clearcoat=1.0,
+        clearcoat_perceptual_roughness=0.1,
+    )
+    with pytest.raises(ValueError, match=r"^clearcoat_normal must be a unit vector"):
+        brdf.evaluate(coat, z, z, z, clearcoat_normal=3.0 * z)
+    # Unit to float16 rounding, zero and NaN pass; traced lengths are not checked.
+    brdf.evaluate(m, (1.0 + 1e-3) * z, z, z)
+    assert np.asarray(brdf.evaluate(m, 0.0 * z, z, z)).tolist() == [0.0] * 3
+    assert np.isnan(np.asarray(brdf.evaluate(m, jnp.full(3, jnp.nan), z, z))).all()
+    assert np.isfinite(np.asarray(jax.jit(brdf.evaluate)(m, 2.0 * z, z, z))).all()

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxpbr import color, exposure, raster, tonemap
+from jaxpbr import brdf, color, exposure, raster, tonemap
 
 FUZZ_EXAMPLES = int(os.environ.get("JAXPBR_FUZZ_EXAMPLES", "40"))
 SETTINGS = hypothesis.settings(max_examples=FUZZ_EXAMPLES)
@@ -309,3 +309,65 @@ def test_orthographic_is_finite_or_refused(args: tuple[float, ...]) -> None:
     values = [jnp.float32(a) for a in args]
     _eager_or_refused(raster.orthographic, *values)
     assert np.isfinite(np.asarray(_orthographic(*values))).all()
+
+
+# ----------------------------------------------------------------------------------
+# The BRDF: unit, zero, NaN and wrong-length directions; materials at their ends
+
+
+def _direction() -> st.SearchStrategy[np.ndarray]:
+    """A unit vector (often grazing), zero, NaN, or one of another length."""
+    angles = st.tuples(
+        st.sampled_from([0.0, 1e-7, 1e-3, 0.5, 1.0]).flatmap(
+            lambda c: st.just(c) | st.floats(-1.0, 1.0)
+        ),
+        st.floats(0.0, 2.0 * np.pi),
+    )
+
+    def unit(cos_phi: tuple[float, float]) -> np.ndarray:
+        c, phi = cos_phi
+        s = np.sqrt(max(0.0, 1.0 - c * c))
+        return np.array([s * np.cos(phi), s * np.sin(phi), c], np.float32)
+
+    return st.one_of(
+        angles.map(unit),
+        st.just(np.zeros(3, np.float32)),
+        st.just(np.full(3, np.nan, np.float32)),
+        st.tuples(angles.map(unit), st.sampled_from([2.0, 10.0, 0.5])).map(
+            lambda t: (t[0] * np.float32(t[1])).astype(np.float32)
+        ),
+    )
+
+
+_evaluate = jax.jit(brdf.evaluate)
+
+
+@SETTINGS
+@hypothesis.given(
+    n=_direction(),
+    v=_direction(),
+    l=_direction(),
+    roughness=st.sampled_from([0.0, 1e-4, 0.03, 0.5, 1.0]),
+    metallic=st.sampled_from([0.0, 0.5, 1.0]),
+    base=st.sampled_from([0.0, 0.5, 1.0]),
+)
+def test_evaluate_is_finite_nan_or_refused(n, v, l, roughness, metallic, base):
+    m = brdf.MetallicRoughnessMaterial(
+        base_color=jnp.full(3, base, jnp.float32),
+        metallic=jnp.float32(metallic),
+        perceptual_roughness=jnp.float32(roughness),
+    )
+    dirs = [jnp.asarray(d) for d in (n, v, l)]
+    lengths = [float(np.linalg.norm(d)) for d in (n, v, l)]
+    has_nan = any(np.isnan(d).any() for d in (n, v, l))
+    wrong = any(abs(x - 1.0) > 4e-3 and x != 0.0 for x in lengths if x == x)
+    try:
+        f = np.asarray(brdf.evaluate(m, *dirs))
+    except ValueError as error:
+        assert wrong and re.match(r"^[nvl] must be a unit vector", str(error))
+    else:
+        assert not wrong
+        assert np.isnan(f).all() if has_nan else np.isfinite(f).all()
+    # Under jit nothing is checked; finite directions give finite values.
+    g = np.asarray(_evaluate(m, *dirs))
+    assert np.isnan(g).all() if has_nan else np.isfinite(g).all()
