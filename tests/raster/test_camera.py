@@ -172,7 +172,13 @@ Y = [0.0, 1.0, 0.0]
         ([0.0, 5.0, 0.0], Z, Y, r"up must be non-zero and not parallel to the view"),
         ([0.0, 5.0, 0.0], Z, [0.0, -2.0, 0.0], r"up must be non-zero and not par"),
         ([0.0, 0.0, 5.0], Z, Z, r"up must be non-zero"),
-        ([0.0, 0.0, math.nan], Z, Y, r"eye must be finite, got eye=\[ 0\. +0\. nan\]"),
+        # (NumPy pads the printed array by its print options, which other tests set.)
+        (
+            [0.0, 0.0, math.nan],
+            Z,
+            Y,
+            r"eye must be finite, got eye=\[ *0\. +0\. +nan\]",
+        ),
         ([0.0, 0.0, 1.0], [math.inf, 0.0, 0.0], Y, r"target must be finite"),
         # Batched: the message gives the first failing index.
         ([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]], Z, Y, r"from eye.* at batch index \(1,\)"),
