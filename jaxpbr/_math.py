@@ -335,18 +335,27 @@ def normalize_homogeneous(
 ) -> Float[Array, "*batch n 4"]:
     """Homogeneous points, rescaled by a power of two when their magnitude is extreme.
 
-    Projective points are unchanged by a common positive factor, and a power of
-    two changes no bit of any ratio. When the largest finite magnitude of a set
-    of ``n`` points (the trailing two axes) lies outside :math:`[2^{-16}, 2^{16})`
-    the set is scaled to bring it into :math:`[1/2, 1)`, so that products of
-    three clip coordinates (edge functions, orientation determinants) neither
-    overflow nor underflow at any scene scale within the float range; sets of
-    ordinary magnitude are returned unchanged. Non-finite entries stay as they
-    are; the factor carries no gradient.
+    Projective points are unchanged by a common positive factor, and a power of two
+    changes no bit of any ratio. When the largest finite magnitude of a set of ``n``
+    points (the trailing two axes) lies outside :math:`[2^{-16}, 2^{16})` the set is
+    scaled to bring it near 1 (into :math:`[1, 2)`; for the largest floats
+    :math:`[1, 4)`), so that products of three clip coordinates (edge functions,
+    orientation determinants) neither overflow nor underflow at any scene scale
+    within the float range; sets of ordinary magnitude are returned unchanged.
+    Non-finite entries stay as they are; the factor carries no gradient.
     """
     p = jnp.asarray(points)
     finite = jnp.where(jnp.isfinite(p), jnp.abs(p), 0.0)
     largest = jax.lax.stop_gradient(jnp.max(finite, axis=(-2, -1), keepdims=True))
-    _, exponent = jnp.frexp(jnp.where(largest > 0, largest, 1.0))
-    shift = jnp.where(jnp.abs(exponent) > _HOMOGENEOUS_RANGE, exponent, 0)
-    return p * jnp.ldexp(jnp.ones_like(largest), -shift)
+    # The binary exponents read and written through the bits (a few integer ops,
+    # where frexp and ldexp handle subnormals in many).
+    info = jnp.finfo(p.dtype)
+    bits = jnp.dtype(f"int{info.bits}")
+    mantissa = info.nmant
+    bias = info.maxexp - 1
+    exponent = (jax.lax.bitcast_convert_type(largest, bits) >> mantissa) - bias
+    extreme = (largest > 0) & (jnp.abs(exponent) > _HOMOGENEOUS_RANGE)
+    # Factors between 2^-(bias - 1) and 2^(bias - 1) are normal numbers.
+    shift = jnp.where(extreme, jnp.clip(exponent, 1 - bias, bias - 1), 0)
+    factor = jax.lax.bitcast_convert_type((bias - shift) << mantissa, p.dtype)
+    return p * factor

@@ -42,9 +42,9 @@ the result is deterministic and independent of the pass size. The work is the
 number of tiles, about the number of triangles plus their covered area over 16.
 
 **Any number of triangles.** The prefix sum is an int32, so the triangles are
-taken in segments of at most :math:`2^{30}` tiles each (found on a float32 prefix
-sum, then enumerated exactly): a scene of any size is drawn completely, one
-segment after another (33,000 screen-filling slivers at 1024 x 1024 are two).
+taken in segments of at most :math:`2^{30}` tiles each: a scene of any size is
+drawn completely, one segment after another (33,000 screen-filling slivers at
+1024 x 1024, 2.2e9 tiles, are three).
 Memory is set by the image (a depth and an id buffer of ``height * width + 1``
 entries, the resolve's planes) and by ``items_per_pass`` (the temporaries of one
 pass), never by the number of triangles beyond their own arrays. Image sides are
@@ -101,8 +101,8 @@ _TILE = 4
 _ITEMS_PER_PASS = 1 << 16
 
 # Tiles enumerated by one int32 prefix sum (a segment of the triangles): a scene
-# with more is processed in several segments. Half of int32's range, so that the
-# float32 sum that finds a segment's end may err by far more than it can.
+# with more is processed in several segments. Half of int32's range, so that a
+# segment's sums stay exact up to one triangle past it (see _segment).
 _SEGMENT_TILES = 1 << 30
 
 # Upper bound on items_per_pass: its candidate pixels (16 per item) and their
@@ -243,21 +243,21 @@ def _setup(
 def _segment(counts: Array, start: Array, limit: int) -> tuple[Array, Array]:
     """The next segment of clipped triangles, ``[start, stop)``, and its tile ends.
 
-    The segment is the longest run from ``start`` with at most about ``limit``
-    tiles, found on a float32 prefix sum (its rounding error, at most some
-    ``2^-24 log2(T)`` of the sum, is far below the margin from ``limit`` to
-    ``2^31``); ``ends`` is the exact int32 inclusive prefix sum of its counts
-    (zero before ``start``, constant after ``stop``). Every segment holds at
-    least one triangle; one triangle's count (at most 2^26 at the largest
-    resolution) is far below ``2^31``.
+    The segment is the longest run from ``start`` with at most ``limit`` tiles,
+    and ``ends`` the inclusive prefix sum of its counts (zero before ``start``,
+    constant from ``stop`` on). One int32 prefix sum serves both: integer sums
+    wrap modulo ``2^32``, and up to the first slot past ``limit`` the true sums
+    stay below ``limit`` plus one triangle's count (at most ``2^26`` at the
+    largest resolution), far below ``2^31``, so they are exact there, whatever
+    the sum does after. Every segment holds at least one triangle.
     """
     num_slots = counts.shape[0]
     slot = jnp.arange(num_slots, dtype=jnp.int32)
-    rest = jnp.where(slot >= start, counts, 0)
-    over = jnp.cumsum(rest.astype(jnp.float32)) > limit
+    sums = jnp.cumsum(jnp.where(slot >= start, counts, 0))
+    over = sums > limit
     stop = jnp.where(jnp.any(over), jnp.argmax(over), num_slots).astype(jnp.int32)
     stop = jnp.maximum(stop, start + 1)  # progress even past ``limit``
-    ends = jnp.cumsum(jnp.where(slot < stop, rest, 0))
+    ends = jnp.where(slot < stop, sums, sums[stop - 1])
     return stop, ends
 
 
