@@ -265,7 +265,8 @@ def test_recover_texel_maps_in_log_space(quad):
         space="log",
         constraints="unit_interval",
         max_iterations=1000,
-        tolerance=1e-9,
+        # float32 gradients here stall between 1e-9 and 1e-8 on some machines.
+        tolerance=1e-7,
     )
     _check_recovered(result, truth)
 
