@@ -143,6 +143,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxpbr import _math
@@ -222,6 +223,15 @@ def _check_vectors(name: str, x: Array) -> None:
         raise ValueError(f"{name} must have shape (..., 3), got {x.shape}")
 
 
+def _check_direction(name: str, x: Array) -> None:
+    """Shape always; concrete directions finite and non-zero."""
+    _check_vectors(name, x)
+    if _math.is_concrete(x):
+        host = np.asarray(x)
+        if not np.isfinite(host).all() or (np.abs(host).max(axis=-1) == 0).any():
+            raise ValueError(f"{name} must be a finite, non-zero vector, got {host}")
+
+
 def _float_dtype(*xs: Array) -> jnp.dtype:
     dtype = jnp.result_type(*xs)
     if not jnp.issubdtype(dtype, jnp.floating):
@@ -279,8 +289,9 @@ def directional_shadow_matrix(
         The light matrix, world to clip space (``projection @ view``).
 
     Raises:
-        ValueError: If ``direction`` or ``center`` is not ``(..., 3)``, or a
-            concrete ``radius`` is not positive.
+        ValueError: If ``direction`` or ``center`` is not ``(..., 3)``, or, for
+            concrete arguments, ``direction`` is zero or not finite or
+            ``radius`` not positive.
 
     References:
         Williams. "Casting curved shadows on curved surfaces". SIGGRAPH 1978.
@@ -301,7 +312,7 @@ def directional_shadow_matrix(
     direction = jnp.asarray(direction)
     center = jnp.asarray(center)
     radius = jnp.asarray(radius)
-    _check_vectors("direction", direction)
+    _check_direction("direction", direction)
     _check_vectors("center", center)
     if _math.is_concrete(radius) and not bool(jnp.all(radius > 0)):
         raise ValueError(f"radius must be positive, got {radius}")
@@ -358,7 +369,10 @@ def spot_shadow_matrix(
         The light matrix, world to clip space (``projection @ view``).
 
     Raises:
-        ValueError: If ``position`` or ``direction`` is not ``(..., 3)``.
+        ValueError: If ``position`` or ``direction`` is not ``(..., 3)``; for
+            concrete arguments, if ``direction`` is zero or not finite,
+            ``outer_cone_angle`` not in :math:`(0, \pi/2]`, or ``near`` and
+            ``far`` outside :func:`jaxpbr.raster.perspective`'s domain.
 
     References:
         Williams. "Casting curved shadows on curved surfaces". SIGGRAPH 1978.
@@ -383,8 +397,14 @@ def spot_shadow_matrix(
     position = jnp.asarray(position)
     direction = jnp.asarray(direction)
     _check_vectors("position", position)
-    _check_vectors("direction", direction)
+    _check_direction("direction", direction)
     angle = jnp.asarray(outer_cone_angle)
+    if _math.is_concrete(angle):
+        host = np.asarray(angle)
+        if not ((host > 0) & (host <= 0.5 * math.pi)).all():
+            raise ValueError(
+                f"outer_cone_angle must be in (0, pi/2] radians, got {host}"
+            )
     near = jnp.asarray(near)
     far = jnp.asarray(far)
     dtype = _float_dtype(position, direction, angle, near, far)

@@ -652,3 +652,22 @@ def test_bad_input_raises_naming_the_argument(scene_maps):
     )
     with pytest.raises(ValueError, match="light_matrix"):
         shadow.shadow_visibility(bad, p, n)
+
+
+def test_light_matrices_name_their_own_arguments():
+    # Checked before look_at and perspective, whose messages would name their
+    # own arguments (target, fov_y) instead.
+    z = jnp.zeros(3)
+    down = jnp.array([0.0, -1.0, 0.0])
+    with pytest.raises(ValueError, match=r"^direction must be a finite, non-zero"):
+        shadow.directional_shadow_matrix(z, z, 1.0)
+    with pytest.raises(ValueError, match=r"^direction must be a finite, non-zero"):
+        shadow.spot_shadow_matrix(
+            z, jnp.array([0.0, jnp.nan, 0.0]), 0.5, near=0.1, far=1.0
+        )
+    for angle in (0.0, -0.1, 2.0):
+        with pytest.raises(
+            ValueError, match=r"^outer_cone_angle must be in \(0, pi/2\]"
+        ):
+            shadow.spot_shadow_matrix(z, down, angle, near=0.1, far=1.0)
+    shadow.spot_shadow_matrix(z, down, math.pi / 2, near=0.1, far=1.0)
