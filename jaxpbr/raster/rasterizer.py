@@ -216,7 +216,7 @@ def _setup(
     # A triangle with an index outside [0, V) or a non-finite vertex is not drawn
     # (see rasterize).
     in_range = jnp.all((tris >= 0) & (tris < clip.shape[0]), axis=-1)
-    finite = jnp.all(jnp.isfinite(clip[tris]), axis=(-2, -1))
+    finite = jnp.all(jnp.isfinite(clip), axis=-1)[tris].all(axis=-1)
     drawable = in_range & finite
     valid = valid & jnp.concatenate([drawable, drawable])
     allc = jnp.concatenate([clip, new])
