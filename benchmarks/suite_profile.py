@@ -54,17 +54,22 @@ def pytest_runtest_protocol(item: Any, nextitem: Any) -> Any:
     yield
     wall = time.perf_counter() - start
     _log.active = False
-    s = _log.summary()
+    s = _log.summary(top=5)
     _log.reset()  # drops the executables the log keeps
     row = {"id": item.nodeid, "wall": wall, "compile": s["compile_s"]}
     row |= {"lower": s["lower_s"], "trace": s["trace_s"]}
     row |= {"compilations": s["compilations"]}
+    row["programs"] = [
+        [p["name"], p["count"], p["compile_s"]] for p in s["top_programs"]
+    ]
     _out.write(json.dumps(row) + "\n")
     _out.flush()
 
 
 def report(folder: Path, top: int) -> None:
-    """Print the totals and the ``top`` modules by wall time (doctests as one)."""
+    """Print the totals, the ``top`` modules by wall time (doctests as one) and the
+    ``top`` programs by XLA compile time summed over the suite (each test's five
+    longest, by name)."""
     rows = [
         json.loads(line) for f in sorted(folder.glob("*.jsonl")) for line in f.open()
     ]
@@ -88,6 +93,16 @@ def report(folder: Path, top: int) -> None:
             f"| {name} | {c['tests']} | {c['wall']:.0f} | {c['compile']:.0f} | "
             f"{c['lower']:.0f} | {c['trace']:.0f} | {c['compilations']} |"
         )
+    programs: dict[str, Counter] = defaultdict(Counter)
+    for r in rows:
+        for name, count, seconds in r.get("programs", []):
+            programs[name].update({"count": count, "seconds": seconds, "tests": 1})
+    if programs:
+        print("\n| program | compilations | tests | compile s |")
+        print("| --- | --- | --- | --- |")
+        ranked = sorted(programs.items(), key=lambda kv: -kv[1]["seconds"])
+        for name, c in ranked[:top]:
+            print(f"| {name} | {c['count']} | {c['tests']} | {c['seconds']:.0f} |")
 
 
 if __name__ == "__main__":

@@ -94,11 +94,13 @@ __all__ = ["Visibility", "rasterize"]
 # triangles cost one work item per 16 pixels (see benchmarks/README.md).
 _TILE = 4
 
-# Default number of (triangle, tile) work items per pass: 2^16 items are 2^20
+# Most (triangle, tile) work items per pass by default: 2^16 items are 2^20
 # candidate pixels, whose temporaries (about ten float32/int32 arrays) take some
 # 40 MiB; more passes cost little (one O(pixels) merge each), so this bounds
-# memory, never correctness.
+# memory, never correctness. A smaller scene gets a pass sized to it (see
+# _default_items_per_pass), at least _MIN_ITEMS_PER_PASS items.
 _ITEMS_PER_PASS = 1 << 16
+_MIN_ITEMS_PER_PASS = 1 << 8
 
 # Tiles enumerated by one int32 prefix sum (a segment of the triangles): a scene
 # with more is processed in several segments. Half of int32's range, so that a
@@ -481,13 +483,28 @@ def _rasterize_batch(
     return jax.tree_util.tree_map(lambda a: a.reshape(*batch, *a.shape[1:]), out)
 
 
+def _default_items_per_pass(num_triangles: int, height: int, width: int) -> int:
+    """A pass about the size of a typical scene's work list, a power of two.
+
+    A scene's items are about its triangles plus four times its tiles (each
+    triangle has one or more; the covered area, with depth complexity and the
+    boxes' margins, a few times the image's tiles), so a small image or mesh
+    is done in one or two small passes instead of one pass of 2^20 candidate
+    pixels, nearly all of them empty; large ones get _ITEMS_PER_PASS.
+    """
+    tiles = -(-height // _TILE) * -(-width // _TILE)
+    estimate = num_triangles + 4 * tiles
+    items = 1 << max(estimate - 1, 1).bit_length()
+    return min(max(items, _MIN_ITEMS_PER_PASS), _ITEMS_PER_PASS)
+
+
 def rasterize(
     clip_positions: Float[ArrayLike, "*batch num_vertices 4"],
     triangles: Int[ArrayLike, "num_triangles 3"],
     *,
     resolution: tuple[int, int],
     cull_backfaces: bool = False,
-    items_per_pass: int = _ITEMS_PER_PASS,
+    items_per_pass: int | None = None,
 ) -> Visibility:
     r"""Visibility buffer of triangles given in clip space (nvdiffrast's rasterize).
 
@@ -531,7 +548,9 @@ def rasterize(
             behind, with OpenGL's default ``glFrontFace(GL_CCW)``).
         items_per_pass: (triangle, 4 x 4 tile) work items evaluated per pass; a
             memory/speed trade-off only: any scene is rendered completely, in as
-            many passes as it needs.
+            many passes as it needs. ``None``: about the scene's work list (its
+            triangles plus four times the image's tiles), rounded up to a power
+            of two in :math:`[2^8, 2^{16}]`.
 
     Returns:
         The visibility buffer, with image axes ``(*batch, height, width)``.
@@ -571,6 +590,12 @@ def rasterize(
         0.5
     """
     height, width = check_resolution(resolution)
+    if items_per_pass is None:
+        items_per_pass = _default_items_per_pass(
+            int(np.shape(triangles)[0]) if np.ndim(triangles) == 2 else 0,
+            height,
+            width,
+        )
     if not 1 <= int(items_per_pass) <= _MAX_ITEMS_PER_PASS:
         raise ValueError(
             f"items_per_pass must be in [1, {_MAX_ITEMS_PER_PASS}], got "
