@@ -232,6 +232,14 @@ def _sphere_grid_pixels(
             "materials must have a batch shape (rows, cols), got "
             f"{materials.batch_shape}"
         )
+    return _sphere_grid_arrays(materials, cell)
+
+
+@functools.partial(jax.jit, static_argnames="cell")
+def _sphere_grid_arrays(
+    materials: brdf.MetallicRoughnessMaterial, cell: int
+) -> tuple[brdf.MetallicRoughnessMaterial, Array, Array, Array]:
+    # One program, not an eager gather per material field.
     rows, cols = materials.batch_shape
     normal, mask = sphere_grid_geometry(rows=rows, cols=cols, cell=cell)
     view = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), normal.shape)

@@ -893,9 +893,17 @@ def lookup_equirect(
     """
     image = jnp.asarray(image)
     direction = jnp.asarray(direction)
+    _check_equirect(image)
+    return _lookup_equirect(image, direction)
+
+
+# One program per shape, also when called eagerly (each operation of an eager
+# call would otherwise compile on its own).
+@jax.jit
+def _lookup_equirect(image: Array, direction: Array) -> Array:
     dtype = _image_dtype(image, direction)
     image = image.astype(dtype)
-    height, width, channels = _check_equirect(image)
+    height, width, channels = image.shape
     flat = image.reshape(height * width, channels)
     uv = direction_to_equirect_uv(direction.astype(dtype))
     x = uv[..., 0] * width - 0.5
@@ -1324,8 +1332,15 @@ def lookup_cube(
         >>> lookup_cube(cube, jnp.array([0.0, -1.0, 0.0])).tolist()  # -Y centre
         [3.0]
     """
+    return _lookup_cube(cube, jnp.asarray(direction))
+
+
+# The lookups compile as one program per shape, also when called eagerly (each
+# operation of an eager call would otherwise compile on its own).
+@jax.jit
+def _lookup_cube(cube: CubeMap, direction: Array) -> Array:
     dtype = cube.padded.dtype
-    face, s, t = direction_to_cube(jnp.asarray(direction).astype(dtype))
+    face, s, t = direction_to_cube(direction.astype(dtype))
     return _cube_bilinear(cube.padded, face, s, t, cube.size, 0)
 
 
@@ -1363,9 +1378,14 @@ def lookup_cube_trilinear(
         >>> lookup_cube_trilinear(cube, jnp.array([0.0, 0.0, 1.0]), 0.25).tolist()
         [0.25]
     """
+    return _lookup_cube_trilinear(cube, jnp.asarray(direction), jnp.asarray(level))
+
+
+@jax.jit
+def _lookup_cube_trilinear(cube: CubeMap, direction: Array, level: Array) -> Array:
     dtype = cube.padded.dtype
-    direction = jnp.asarray(direction).astype(dtype)
-    level = jnp.asarray(level).astype(dtype)
+    direction = direction.astype(dtype)
+    level = level.astype(dtype)
     batch = jnp.broadcast_shapes(direction.shape[:-1], level.shape)
     direction = jnp.broadcast_to(direction, (*batch, 3))
     level = jnp.broadcast_to(level, batch)

@@ -3034,12 +3034,43 @@ def shade_ibl(
         raise ValueError(
             f"the prefiltered map must be RGB, it has {prefiltered.channels} channels"
         )
-    n = _as_float(n)
-    v = _as_float(v)
-    occlusions = [
-        None if x is None else _as_float(x)
-        for x in (specular_occlusion, diffuse_occlusion)
-    ]
+    return _shade_ibl(
+        material,
+        _as_float(n),
+        _as_float(v),
+        prefiltered,
+        irradiance
+        if isinstance(irradiance, envmap.CubeMap | SHLighting)
+        else _as_float(irradiance),
+        dfg_table,
+        None if specular_occlusion is None else _as_float(specular_occlusion),
+        None if diffuse_occlusion is None else _as_float(diffuse_occlusion),
+        multiple_scattering=multiple_scattering,
+        dominant_direction=bool(dominant_direction),
+        horizon=bool(horizon),
+    )
+
+
+# One program per option set, also when called eagerly (each operation of an
+# eager call would otherwise compile on its own).
+@functools.partial(
+    jax.jit, static_argnames=("multiple_scattering", "dominant_direction", "horizon")
+)
+def _shade_ibl(
+    material: brdf.MetallicRoughnessMaterial,
+    n: Array,
+    v: Array,
+    prefiltered: envmap.CubeMap,
+    irradiance: envmap.CubeMap | SHLighting | Array,
+    dfg_table: DFGTable,
+    specular_occlusion: Array | None,
+    diffuse_occlusion: Array | None,
+    *,
+    multiple_scattering: str,
+    dominant_direction: bool,
+    horizon: bool,
+) -> Array:
+    occlusions = [specular_occlusion, diffuse_occlusion]
     dtype = jnp.result_type(n, v, material.base_color)
     batch = jnp.broadcast_shapes(
         n.shape[:-1],
