@@ -1201,10 +1201,12 @@ def polygon_integral(
 # Ellipse integrals (disk and sphere lights)
 # --------------------------------------------------------------------------------
 
-# Newton steps (safeguarded by bisection) for the cone's negative eigenvalue;
-# from the Rayleigh-quotient start the iteration converges in <= 6 steps for the
-# cones of the tests (float64), the rest are a margin for extreme bracket widths.
-_CONE_ROOT_STEPS = 24
+# Newton steps (safeguarded by bisection) for the cone's negative eigenvalue, by
+# precision: Newton usually converges in a few steps, but where its steps leave
+# the bracket (seen for some cones under other float rounding, e.g. XLA's older
+# CPU emitters) bisection alone must reach the precision: 2^-24 of the bracket in
+# float32, 2^-56 in float64.
+_CONE_ROOT_STEPS = {4: 24, 8: 56}
 
 # Smallest |det(U', V', C')| / (|U'| |V'| |C'|) (the sine of the angle between the
 # light's plane and the direction to it, about) for which a disk is not edge-on:
@@ -1242,7 +1244,8 @@ def _cone_root(t: Array, s: Array, d: Array, lo: Array, hi: Array) -> Array:
         inside = (dq > 0) & (newton >= a) & (newton <= b)
         return (jnp.where(inside, newton, 0.5 * (a + b)), a, b), None
 
-    (x, _, _), _ = jax.lax.scan(step, (lo, lo, hi), None, length=_CONE_ROOT_STEPS)
+    steps = _CONE_ROOT_STEPS.get(jnp.dtype(lo.dtype).itemsize, 24)
+    (x, _, _), _ = jax.lax.scan(step, (lo, lo, hi), None, length=steps)
     return x
 
 
