@@ -97,7 +97,7 @@ _TILE = 4
 # Most (triangle, tile) work items per pass by default: 2^16 items are 2^20
 # candidate pixels, whose temporaries (about ten float32/int32 arrays) take some
 # 40 MiB; more passes cost little (one O(pixels) merge each), so this bounds
-# memory, never correctness. A smaller scene gets a pass sized to it (see
+# memory, never correctness. A smaller image gets a pass sized to it (see
 # _default_items_per_pass), at least _MIN_ITEMS_PER_PASS items.
 _ITEMS_PER_PASS = 1 << 16
 _MIN_ITEMS_PER_PASS = 1 << 8
@@ -483,18 +483,17 @@ def _rasterize_batch(
     return jax.tree_util.tree_map(lambda a: a.reshape(*batch, *a.shape[1:]), out)
 
 
-def _default_items_per_pass(num_triangles: int, height: int, width: int) -> int:
-    """A pass about the size of a typical scene's work list, a power of two.
+def _default_items_per_pass(height: int, width: int) -> int:
+    """Four items per tile of the image, a power of two in [2^8, 2^16].
 
-    A scene's items are about its triangles plus four times its tiles (each
-    triangle has one or more; the covered area, with depth complexity and the
-    boxes' margins, a few times the image's tiles), so a small image or mesh
-    is done in one or two small passes instead of one pass of 2^20 candidate
-    pixels, nearly all of them empty; large ones get _ITEMS_PER_PASS.
+    A pass then holds about the covered tiles of a typical frame (its area with
+    depth complexity and the boxes' margins, a few times the image's tiles);
+    a scene with more items takes more passes, each with no more empty
+    candidates than the image has pixels. The size depends on the image only,
+    so a scene's program does not change with its triangle count.
     """
     tiles = -(-height // _TILE) * -(-width // _TILE)
-    estimate = num_triangles + 4 * tiles
-    items = 1 << max(estimate - 1, 1).bit_length()
+    items = 1 << max(4 * tiles - 1, 1).bit_length()
     return min(max(items, _MIN_ITEMS_PER_PASS), _ITEMS_PER_PASS)
 
 
@@ -548,9 +547,8 @@ def rasterize(
             behind, with OpenGL's default ``glFrontFace(GL_CCW)``).
         items_per_pass: (triangle, 4 x 4 tile) work items evaluated per pass; a
             memory/speed trade-off only: any scene is rendered completely, in as
-            many passes as it needs. ``None``: about the scene's work list (its
-            triangles plus four times the image's tiles), rounded up to a power
-            of two in :math:`[2^8, 2^{16}]`.
+            many passes as it needs. ``None``: four per 4 x 4 tile of the image,
+            rounded up to a power of two in :math:`[2^8, 2^{16}]`.
 
     Returns:
         The visibility buffer, with image axes ``(*batch, height, width)``.
@@ -591,11 +589,7 @@ def rasterize(
     """
     height, width = check_resolution(resolution)
     if items_per_pass is None:
-        items_per_pass = _default_items_per_pass(
-            int(np.shape(triangles)[0]) if np.ndim(triangles) == 2 else 0,
-            height,
-            width,
-        )
+        items_per_pass = _default_items_per_pass(height, width)
     if not 1 <= int(items_per_pass) <= _MAX_ITEMS_PER_PASS:
         raise ValueError(
             f"items_per_pass must be in [1, {_MAX_ITEMS_PER_PASS}], got "

@@ -264,8 +264,8 @@ def test_overflow_scene_is_rendered_completely():
     assert total > 50 * items_per_pass
     small = raster.rasterize(clip, tris, resolution=res, items_per_pass=items_per_pass)
     one = raster.rasterize(clip, tris, resolution=res, items_per_pass=total)
-    # The default pass is sized to the scene: here 256 items, so ten passes.
-    assert rasterizer._default_items_per_pass(tris.shape[0], *res) == 256
+    # The default pass is sized to the image: here 256 items, so ten passes.
+    assert rasterizer._default_items_per_pass(*res) == 256
     default = raster.rasterize(clip, tris, resolution=res)
     np.testing.assert_array_equal(np.asarray(small.triangle_id), nearest)
     for other in (one, default):
@@ -273,14 +273,14 @@ def test_overflow_scene_is_rendered_completely():
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_default_pass_is_sized_to_the_scene():
-    # Triangles plus four times the image's 4 x 4 tiles, rounded up to a power of
-    # two in [2^8, 2^16].
-    assert rasterizer._default_items_per_pass(1, 4, 4) == 256
-    assert rasterizer._default_items_per_pass(320, 32, 32) == 1024  # 320 + 4 * 64 = 576
-    assert rasterizer._default_items_per_pass(0, 64, 64) == 1024  # exactly 4 * 256
-    assert rasterizer._default_items_per_pass(1000, 1024, 1024) == 1 << 16
-    assert rasterizer._default_items_per_pass(82_000, 64, 64) == 1 << 16
+def test_default_pass_is_sized_to_the_image():
+    # Four items per 4 x 4 tile, rounded up to a power of two in [2^8, 2^16].
+    assert rasterizer._default_items_per_pass(4, 4) == 256
+    assert rasterizer._default_items_per_pass(32, 32) == 256  # 4 * 64
+    assert rasterizer._default_items_per_pass(64, 64) == 1024  # exactly 4 * 256
+    assert rasterizer._default_items_per_pass(64, 68) == 2048  # 4 * 272
+    assert rasterizer._default_items_per_pass(512, 512) == 1 << 16
+    assert rasterizer._default_items_per_pass(1024, 1024) == 1 << 16
 
 
 def test_clip_coordinates_of_any_magnitude_give_the_same_image():
