@@ -109,10 +109,10 @@ $(STAMP_MIN): pyproject.toml
 		-e '.[test]' 'jax==$(JAX_MIN)' 'jaxlib==$(JAX_MIN)'
 	touch $@
 
-# On the oldest JAX, CI (.ci/run) runs `test-jax-min`: every public function once
-# (the doctests: each has an example with a real number) and the convention checks,
-# which import every module. `test-jax-min-full` (the CPU tests and doctests,
-# notebooks left out) takes about as long as the main suite: by hand.
+# On the oldest JAX, CI (.ci/run) runs `test-jax-min-full`: the CPU tests and
+# doctests, notebooks left out. `test-jax-min` is its quick part for a local check:
+# every public function once (the doctests: each has an example with a real
+# number) and the convention checks, which import every module.
 test-jax-min: $(STAMP_MIN) ## Doctests and convention checks on the oldest supported JAX.
 	$(VENV_MIN)/bin/python -c 'import jax; assert jax.__version__ == "$(JAX_MIN)", jax.__version__'
 	$(CPU) JAX_NUMPY_RANK_PROMOTION=raise $(VENV_MIN)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist $(PYTEST_DIST) \
