@@ -2248,6 +2248,33 @@ def shade_area_light(
         0.227
     """
     _check_shading_inputs(light, perceptual_roughness, shape_correction, subdivisions)
+    return _shade_area_light(
+        table,
+        light,
+        *(jnp.asarray(a) for a in (position, n, v, perceptual_roughness, f0, f90)),
+        None if diffuse_color is None else jnp.asarray(diffuse_color),
+        shape_correction=bool(shape_correction),
+        subdivisions=int(subdivisions),
+    )
+
+
+# One program per option set and shapes, also when called eagerly (each operation
+# of an eager call would otherwise compile on its own).
+@functools.partial(jax.jit, static_argnames=("shape_correction", "subdivisions"))
+def _shade_area_light(
+    table: LTCTable,
+    light: AreaLight | DiskLight | SphereLight,
+    position: Array,
+    n: Array,
+    v: Array,
+    perceptual_roughness: Array,
+    f0: Array,
+    f90: Array,
+    diffuse_color: Array | None,
+    *,
+    shape_correction: bool,
+    subdivisions: int,
+) -> Array:
     f0 = _f0_with_option_batch(f0, f90, diffuse_color)
     light, x, n, v, pr, f0, dtype = _broadcast_inputs(
         light, position, n, v, perceptual_roughness, f0

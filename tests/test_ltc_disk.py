@@ -255,13 +255,15 @@ def test_sphere_reference_equals_its_disk_of_tangency() -> None:
         np.abs(np.asarray(a.radiance) - np.asarray(b.radiance)),
         MONTE_CARLO_SIGMAS * sigma + 1e-7,
     )
-    # And the LTC shading of both is the same computation.
+    # And the LTC shading of both is the same computation, in two programs
+    # (the sphere's is converted to its disk inside): equal to float32 rounding
+    # of the batch's largest value (0.5), 1e-7, where a small one cancels.
     table = ltc.shipped_table()
     np.testing.assert_allclose(
         ltc.shade_area_light(table, sphere, *args),
         ltc.shade_area_light(table, disk, *args),
         rtol=1e-5,
-        atol=1e-8,
+        atol=1e-7,
     )
 
 
