@@ -3070,13 +3070,12 @@ def _shade_ibl(
     dominant_direction: bool,
     horizon: bool,
 ) -> Array:
-    occlusions = [specular_occlusion, diffuse_occlusion]
     dtype = jnp.result_type(n, v, material.base_color)
     batch = jnp.broadcast_shapes(
         n.shape[:-1],
         v.shape[:-1],
         material.batch_shape,
-        *(x.shape for x in occlusions if x is not None),
+        *(x.shape for x in (specular_occlusion, diffuse_occlusion) if x is not None),
     )
     m = jax.tree_util.tree_map(lambda x: x.astype(dtype), material.broadcast_to(batch))
     n = jnp.broadcast_to(n, (*batch, 3)).astype(dtype)
@@ -3107,8 +3106,8 @@ def _shade_ibl(
     specular = radiance * e_spec.astype(dtype)
     if horizon:
         specular = specular * horizon_occlusion(r, n)[..., None]
-    if occlusions[0] is not None:
-        ao = jnp.broadcast_to(occlusions[0].astype(dtype), batch)
+    if specular_occlusion is not None:
+        ao = jnp.broadcast_to(specular_occlusion.astype(dtype), batch)
         so = specular_occlusion_lagarde2014(n_dot_v, ao, alpha)
         specular = specular * so[..., None]
 
@@ -3118,8 +3117,8 @@ def _shade_ibl(
         e = sh_irradiance(irradiance, n)
     e = jnp.maximum(e.astype(dtype), 0.0)
     diffuse = m.base_color * (1.0 - metallic) * e * (1.0 / math.pi)
-    if occlusions[1] is not None:
-        od = jnp.broadcast_to(occlusions[1].astype(dtype), batch)
+    if diffuse_occlusion is not None:
+        od = jnp.broadcast_to(diffuse_occlusion.astype(dtype), batch)
         diffuse = diffuse * od[..., None]
     return diffuse + specular
 
