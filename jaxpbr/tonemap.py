@@ -14,7 +14,10 @@ follows the input (float32 by default; float64 with x64 on); the published
 constants are keyword defaults. The last axis must have size 3 (a ``ValueError``
 naming the argument and its shape otherwise, raised from the static shape, so
 also under ``jit``); :func:`tonemap` and :func:`display` also take RGBA, whose
-alpha bypasses the curve.
+alpha bypasses the curve. Each curve is one jitted program, compiled once per
+input shape and dtype (an eager call on an image would otherwise compile each of
+its operations on its own); its parameters are traced arguments, so they can be
+fitted.
 
 Inputs outside the physical range. Negative values and ``-inf`` (not physical
 light) are clamped to 0. Values above ``16 / eps`` of the dtype (``1.3e8`` in
@@ -203,6 +206,7 @@ def _one_minus_ulp(x: Float[Array, "*batch"]) -> float:
 # Reinhard
 
 
+@jax.jit
 def reinhard(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     r"""Reinhard's global operator, per channel.
 
@@ -231,6 +235,7 @@ def reinhard(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     return x / (1.0 + x)
 
 
+@jax.jit
 def reinhard_inverse(y: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     r"""Inverse of :func:`reinhard`.
 
@@ -258,6 +263,7 @@ def reinhard_inverse(y: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"
     return y / (1.0 - y)
 
 
+@jax.jit
 def reinhard_extended(
     x: Float[ArrayLike, "*batch 3"], *, white_point: Scalar = 4.0
 ) -> Float[Array, "*batch 3"]:
@@ -302,6 +308,7 @@ _NARKOWICZ_D = 0.59
 _NARKOWICZ_E = 0.14
 
 
+@jax.jit
 def aces_narkowicz2016(
     x: Float[ArrayLike, "*batch 3"],
     *,
@@ -344,6 +351,7 @@ def aces_narkowicz2016(
     return _clip01(x * (a * x + b) / (x * (c * x + d) + e))
 
 
+@jax.jit
 def aces_narkowicz2016_inverse(
     y: Float[ArrayLike, "*batch 3"],
     *,
@@ -412,6 +420,7 @@ _HILL_OUTPUT: _Matrix = (
 )
 
 
+@jax.jit
 def aces_hill2016(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     r"""Stephen Hill's fit of the ACES RRT + sRGB ODT, with its colour matrices.
 
@@ -450,6 +459,7 @@ def aces_hill2016(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
 # Hable (Uncharted 2)
 
 
+@jax.jit
 def hable(
     x: Float[ArrayLike, "*batch 3"],
     *,
@@ -503,7 +513,10 @@ def hable(
     D, E, F = toe_strength, toe_numerator, toe_denominator
 
     def h(v: Float[Array, "*shape"]) -> Float[Array, "*shape"]:
-        return (v * (A * v + C * B) + D * E) / (v * (A * v + B) + D * F) - E / F
+        # The formula above over a common denominator: its constant terms cancel,
+        # so h(0) is exactly 0 however the (traced) parameters round.
+        numerator = v * (F * (A * v + C * B) - E * (A * v + B))
+        return numerator / (F * (v * (A * v + B) + D * F))
 
     x = _scene_domain(_rgb(x))
     w = jnp.asarray(white_point, dtype=x.dtype)
@@ -521,6 +534,7 @@ _PBR_NEUTRAL_COMPRESSION_END = 0.8
 _PBR_NEUTRAL_SAFE_PEAK = 0.9
 
 
+@jax.jit
 def pbr_neutral(
     x: Float[ArrayLike, "*batch 3"], *, f90: Scalar = 0.04, desaturation: Scalar = 0.15
 ) -> Float[Array, "*batch 3"]:
@@ -574,6 +588,7 @@ def pbr_neutral(
     return jnp.where(shoulder, compressed, c)
 
 
+@jax.jit
 def pbr_neutral_inverse(
     y: Float[ArrayLike, "*batch 3"], *, f90: Scalar = 0.04, desaturation: Scalar = 0.15
 ) -> Float[Array, "*batch 3"]:
@@ -639,6 +654,7 @@ def pbr_neutral_inverse(
 # Hejl / Burgess-Dawson
 
 
+@jax.jit
 def hejl_burgess_dawson(
     x: Float[ArrayLike, "*batch 3"],
     *,
@@ -765,6 +781,7 @@ def _agx(
     return _clip01(_matmul3(_REC2020_TO_REC709, v))
 
 
+@jax.jit
 def agx(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     r"""AgX (Blender's view transform) in its widely ported closed form.
 
@@ -809,6 +826,7 @@ def agx(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     return _agx(x, "none")
 
 
+@jax.jit
 def agx_punchy(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     r"""AgX with Filament's "Punchy" look (more contrast and saturation).
 
@@ -838,6 +856,7 @@ def agx_punchy(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     return _agx(x, "punchy")
 
 
+@jax.jit
 def agx_golden(x: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
     r"""AgX with Filament's "Golden" look (warm, lifted).
 

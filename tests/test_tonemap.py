@@ -433,9 +433,13 @@ def test_default_params_are_the_keyword_defaults() -> None:
     assert hable["white_point"] == 11.2 and hable["exposure_bias"] == 2.0
     x = jnp.broadcast_to(jnp.linspace(0.0, 8.0, 30)[:, None], (30, 3))
     for name in NAMES:
-        np.testing.assert_array_equal(
+        # Passed, the parameters are traced arguments of the curve's program;
+        # left out, they are constants XLA may fold: equal to float32 rounding.
+        np.testing.assert_allclose(
             tonemap.tonemap(x, method=name, params=tonemap.default_params(name)),
             tonemap.tonemap(x, method=name),
+            rtol=rtol(np.float32),
+            atol=atol(np.float32),
         )
 
 
