@@ -11,7 +11,9 @@ law some viewers assume instead, kept apart by name.
 The sRGB transfer functions are the exact piecewise curves of IEC 61966-2-1 (not
 a pure power law), extended sign-symmetrically outside ``[0, 1]`` so that they
 are odd functions defined on the whole real line (wide-gamut and HDR values keep
-their sign; display code clamps).
+their sign; display code clamps). The transfer functions, :func:`convert_rgb` and
+:func:`luminance` are each one jitted program (compiled once per input shape and
+dtype), so an eager call on an image does not compile each of its operations.
 
 Colour spaces (:data:`COLOR_SPACES`) are linear: ``"rec709"`` (linear sRGB),
 ``"rec2020"``, ``"acescg"`` (ACES AP1), ``"aces2065_1"`` (ACES AP0) and ``"xyz"``
@@ -38,6 +40,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
@@ -75,6 +78,7 @@ _SRGB_OFFSET = 0.055
 _SRGB_LINEAR_SLOPE = 12.92
 
 
+@jax.jit
 def srgb_encode(linear: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]:
     r"""sRGB opto-electronic transfer function (linear to encoded), exact.
 
@@ -108,6 +112,7 @@ def srgb_encode(linear: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]:
     return jnp.where(power, jnp.sign(x) * curve, _SRGB_LINEAR_SLOPE * x)
 
 
+@jax.jit
 def srgb_decode(encoded: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]:
     r"""sRGB electro-optical transfer function (encoded to linear), exact.
 
@@ -158,6 +163,7 @@ def _odd_power(x: Array, exponent: float) -> Array:
     return jnp.where(nonzero, jnp.sign(x) * curve, jnp.zeros_like(x))
 
 
+@jax.jit
 def gamma22_encode(linear: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]:
     r"""Pure 2.2 power-law encoding (linear to encoded); not the sRGB curve.
 
@@ -188,6 +194,7 @@ def gamma22_encode(linear: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]
     return _odd_power(jnp.asarray(linear), 1.0 / _GAMMA22)
 
 
+@jax.jit
 def gamma22_decode(encoded: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]:
     r"""Pure 2.2 power-law decoding (encoded to linear); not the sRGB curve.
 
@@ -354,6 +361,7 @@ def _apply_matrix(matrix: np.ndarray, x: Any) -> Array:
     return jnp.stack(rows, axis=-1)
 
 
+@functools.partial(jax.jit, static_argnames=("source", "target"))
 def convert_rgb(
     rgb: Float[ArrayLike, "*batch 3"],
     *,
@@ -456,6 +464,7 @@ def xyz_to_rgb(
     return convert_rgb(_three_channels(xyz, "xyz"), source="xyz", target=target)
 
 
+@jax.jit
 def luminance(rgb: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch"]:
     r"""Relative luminance ``Y`` of linear Rec.709 RGB.
 
