@@ -8,7 +8,10 @@ roughness**, **axis 1 is n.v**, both on ``[0, 1]`` with edge-aligned texels
 (texel ``i`` of ``size`` at ``i / (size - 1)``); each texel is fitted at ``alpha =
 perceptual_roughness_to_alpha(perceptual_roughness)``, the conversion of
 :func:`jaxpbr.brdf.evaluate`. Radiance is linear RGB in the light's units;
-positions are in any consistent length unit.
+positions are in any consistent length unit. The functions on arrays (the
+distribution, lookups, integrals and shading) are each one jitted program,
+compiled once per input shape and dtype, so an eager call does not compile each
+of its operations.
 
 **Linearly transformed cosines** (Heitz, Dupuy, Hill, Neubelt 2016). A
 distribution :math:`D_o(\omega_o) = \max(0, \omega_{o,z}) / \pi` (the clamped
@@ -310,6 +313,7 @@ _SHIPPED = Path(__file__).resolve().parent / "data" / "ltc_ggx_64.npz"
 # --------------------------------------------------------------------------------
 
 
+@jax.jit
 def ltc_matrix(
     minv: Float[ArrayLike, "*batch 4"],
 ) -> Float[Array, "*batch 3 3"]:
@@ -350,6 +354,7 @@ def _apply(minv: Array, p: Array) -> Array:
     )
 
 
+@jax.jit
 def ltc_density(
     minv: Float[ArrayLike, "*#batch 4"], l: Float[ArrayLike, "*#batch 3"]
 ) -> Float[Array, "*batch"]:
@@ -1040,6 +1045,7 @@ def _bilinear(data: Array, x: Array, y: Array) -> Array:
     return top * w(1.0 - fy) + bottom * w(fy)
 
 
+@jax.jit
 def lookup_ltc(
     table: LTCTable,
     n_dot_v: Float[ArrayLike, "*#batch"],
@@ -1138,6 +1144,7 @@ def _clipped_edge_sum(p: Array) -> Array:
     return _clipped_vector_sum(p)[..., 2]
 
 
+@jax.jit
 def polygon_integral(
     minv: Float[ArrayLike, "*#batch 4"],
     corners: Float[ArrayLike, "*#batch num_corners 3"],
@@ -1346,6 +1353,7 @@ def _cone_form_factor(c: Array, u: Array, w: Array) -> tuple[Array, ...]:
     return length, axis, u_c, w_c, ok
 
 
+@jax.jit
 def ellipse_integral(
     minv: Float[ArrayLike, "*#batch 4"],
     centre: Float[ArrayLike, "*#batch 3"],
