@@ -6,7 +6,10 @@ Directional albedos are in ``[0, 1]`` for energy-conserving lobes. Tables are
 indexed by ``n.v`` and by the *perceptual* roughness (what users set); each texel
 is evaluated at ``alpha = perceptual_roughness_to_alpha(perceptual_roughness)``,
 the conversion (and minimum roughness) of :func:`jaxpbr.brdf.evaluate`, so a
-table lookup and the BRDF always agree on the lobe.
+table lookup and the BRDF always agree on the lobe. The lookups, compensation
+terms and shading functions are each one jitted program (compiled once per input
+shape and dtype, their string and level-count options static), so an eager call
+does not compile each of its operations.
 
 **Directional albedo (MIS).** For a material with BRDF ``f``,
 
@@ -965,6 +968,7 @@ def _linear(data: Array, table: DFGTable, y: ArrayLike) -> Array:
     return data[j0] * (1.0 - ty) + data[j0 + 1] * ty
 
 
+@jax.jit
 def lookup_dfg(
     table: DFGTable,
     n_dot_v: Float[ArrayLike, "*#batch"],
@@ -1007,6 +1011,7 @@ def lookup_dfg(
     return scale, bias
 
 
+@jax.jit
 def lookup_albedo(
     table: DFGTable,
     n_dot_v: Float[ArrayLike, "*#batch"],
@@ -1048,6 +1053,7 @@ def lookup_albedo(
     return e, jnp.broadcast_to(e_avg, e.shape)
 
 
+@jax.jit
 def lookup_sheen_albedo(
     table: DFGTable,
     n_dot_v: Float[ArrayLike, "*#batch"],
@@ -1102,6 +1108,7 @@ def _with_channels(rgb: ArrayLike, *scalars: Array) -> tuple[Array, list[Array]]
     return rgb, [jnp.broadcast_to(x, batch)[..., None] for x in scalars]
 
 
+@jax.jit
 def average_fresnel_schlick(
     f0: Float[ArrayLike, "*#batch"],
     *,
@@ -1132,6 +1139,7 @@ def average_fresnel_schlick(
     return f0 + (jnp.asarray(f90) - f0) * (1.0 / 21.0)
 
 
+@jax.jit
 def multiple_scattering_fresnel(
     f_avg: Float[ArrayLike, "*#batch"], e_avg: Float[ArrayLike, "*#batch"]
 ) -> Float[Array, "*batch"]:
@@ -1168,6 +1176,7 @@ def multiple_scattering_fresnel(
     return jnp.where(ok, num / jnp.where(ok, den, jnp.ones_like(den)), 0.0 * num)
 
 
+@jax.jit
 def kulla_conty_lobe(
     table: DFGTable,
     n_dot_v: Float[ArrayLike, "*#batch"],
@@ -1216,6 +1225,7 @@ def kulla_conty_lobe(
     return jnp.where(ok, value, jnp.zeros_like(value))
 
 
+@jax.jit
 def energy_compensation_filament(
     table: DFGTable,
     n_dot_v: Float[ArrayLike, "*#batch"],
@@ -1257,6 +1267,7 @@ def energy_compensation_filament(
     return 1.0 + f0 * (1.0 / e - 1.0)
 
 
+@functools.partial(jax.jit, static_argnames=("multiple_scattering",))
 def specular_albedo(
     table: DFGTable,
     n_dot_v: Float[ArrayLike, "*#batch"],
@@ -2030,6 +2041,7 @@ def _is_power_of_two(n: int) -> bool:
     return n >= 1 and not n & (n - 1)
 
 
+@functools.partial(jax.jit, static_argnames=("num_levels",))
 def roughness_to_mip(
     perceptual_roughness: Float[ArrayLike, "*batch"], *, num_levels: int
 ) -> Float[Array, "*batch"]:
@@ -2085,6 +2097,7 @@ def _np_mip_to_roughness(level: int, num_levels: int) -> float:
     return 1.0 - math.sqrt(1.0 - t)
 
 
+@functools.partial(jax.jit, static_argnames=("num_levels",))
 def mip_to_roughness(
     level: Float[ArrayLike, "*batch"], *, num_levels: int
 ) -> Float[Array, "*batch"]:
@@ -2346,6 +2359,7 @@ def _environment_texels(environment: Any) -> tuple[Array, Array, Array]:
     )
 
 
+@jax.jit
 def sh_basis(direction: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 9"]:
     r"""The 9 real spherical harmonics of bands ``l <= 2`` at unit directions.
 
@@ -2545,6 +2559,7 @@ def sh_project_with_lights(
     )
 
 
+@jax.jit
 def sh_irradiance(
     coefficients: Float[ArrayLike, "9 channels"] | SHLighting,
     n: Float[ArrayLike, "*batch 3"],
@@ -2770,6 +2785,7 @@ def irradiance_cube(
     return envmap.make_cube_map(out.reshape(6, size, size, values.shape[-1]))
 
 
+@jax.jit
 def specular_dominant_direction(
     n: Float[ArrayLike, "*#batch 3"],
     r: Float[ArrayLike, "*#batch 3"],
@@ -2824,6 +2840,7 @@ def specular_dominant_direction(
     return safe_normalize(r + a2 * (n - r))
 
 
+@jax.jit
 def horizon_occlusion(
     r: Float[ArrayLike, "*#batch 3"], n: Float[ArrayLike, "*#batch 3"]
 ) -> Float[Array, "*batch"]:
@@ -2865,6 +2882,7 @@ def horizon_occlusion(
     return h * h
 
 
+@jax.jit
 def specular_occlusion_lagarde2014(
     n_dot_v: Float[ArrayLike, "*#batch"],
     ambient_occlusion: Float[ArrayLike, "*#batch"],

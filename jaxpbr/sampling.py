@@ -20,6 +20,9 @@ Conventions:
       float64 under ``jax.enable_x64``); generators take a ``dtype`` option.
     * **Broadcasting.** Samplers and pdfs broadcast over the leading axes of all
       array arguments; ``vmap`` over a leading axis gives the same result.
+    * **Programs.** The samplers, pdfs, inverses and frame changes are each one
+      jitted program, compiled once per input shape and dtype, so an eager call
+      does not compile each of its operations.
 
 Each sampler's docstring states the density of its output, and a comment above the
 code derives it. :func:`sample_material` samples a whole material (lobe selection
@@ -419,6 +422,7 @@ def r2_sequence(
     return jnp.stack(coords, axis=-1)
 
 
+@jax.jit
 def cranley_patterson(
     key: PRNGKeyArray, points: Float[ArrayLike, "*batch dim"]
 ) -> Float[Array, "*batch dim"]:
@@ -492,6 +496,7 @@ def uniform_2d(
 # ---------------------------------------------------------------------------
 
 
+@jax.jit
 def orthonormal_basis(
     n: Float[ArrayLike, "*batch 3"],
 ) -> tuple[Float[Array, "*batch 3"], Float[Array, "*batch 3"]]:
@@ -528,6 +533,7 @@ def orthonormal_basis(
     return _math.orthonormal_basis(n)
 
 
+@jax.jit
 def world_to_local(
     x: Float[ArrayLike, "*#batch 3"], n: Float[ArrayLike, "*#batch 3"]
 ) -> Float[Array, "*batch 3"]:
@@ -557,6 +563,7 @@ def world_to_local(
     return _math.to_local(x, t, b, n)
 
 
+@jax.jit
 def local_to_world(
     x_local: Float[ArrayLike, "*#batch 3"], n: Float[ArrayLike, "*#batch 3"]
 ) -> Float[Array, "*batch 3"]:
@@ -586,6 +593,7 @@ def local_to_world(
     return _math.from_local(x_local, t, b, n)
 
 
+@jax.jit
 def reflect(
     v: Float[ArrayLike, "*#batch 3"], h: Float[ArrayLike, "*#batch 3"]
 ) -> Float[Array, "*batch 3"]:
@@ -609,6 +617,7 @@ def reflect(
     return 2.0 * _math.dot(v, h)[..., None] * h - v
 
 
+@jax.jit
 def reflect_pdf(
     pdf_h: Float[ArrayLike, "*#batch"], v_dot_h: Float[ArrayLike, "*#batch"]
 ) -> Float[Array, "*batch"]:
@@ -660,6 +669,7 @@ def _direction(
     )
 
 
+@jax.jit
 def sample_uniform_sphere(u: Float[ArrayLike, "*batch 2"]) -> Float[Array, "*batch 3"]:
     r"""Map ``u`` to a direction distributed uniformly on the unit sphere.
 
@@ -695,6 +705,7 @@ def sample_uniform_sphere(u: Float[ArrayLike, "*batch 2"]) -> Float[Array, "*bat
     return _direction(cos_theta, sin_theta, _TWO_PI * u1)
 
 
+@jax.jit
 def pdf_uniform_sphere(cos_theta: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]:
     r"""Solid-angle pdf of :func:`sample_uniform_sphere`, :math:`1 / (4\pi)`.
 
@@ -714,6 +725,7 @@ def pdf_uniform_sphere(cos_theta: Float[ArrayLike, "*batch"]) -> Float[Array, "*
     return jnp.full_like(cos_theta, _INV_FOUR_PI)
 
 
+@jax.jit
 def sample_uniform_hemisphere(
     u: Float[ArrayLike, "*batch 2"],
 ) -> Float[Array, "*batch 3"]:
@@ -753,6 +765,7 @@ def sample_uniform_hemisphere(
     return _direction(cos_theta, sin_theta, _TWO_PI * u1)
 
 
+@jax.jit
 def pdf_uniform_hemisphere(
     cos_theta: Float[ArrayLike, "*batch"],
 ) -> Float[Array, "*batch"]:
@@ -798,6 +811,7 @@ def _concentric_disk(
     return r * jnp.cos(phi), r * jnp.sin(phi), jnp.abs(r)
 
 
+@jax.jit
 def sample_cosine_hemisphere(
     u: Float[ArrayLike, "*batch 2"],
 ) -> Float[Array, "*batch 3"]:
@@ -851,6 +865,7 @@ def sample_cosine_hemisphere(
     return jnp.stack([x, y, z], axis=-1)
 
 
+@jax.jit
 def pdf_cosine_hemisphere(
     cos_theta: Float[ArrayLike, "*batch"],
 ) -> Float[Array, "*batch"]:
@@ -878,6 +893,7 @@ def pdf_cosine_hemisphere(
 # ---------------------------------------------------------------------------
 
 
+@jax.jit
 def sample_ggx_ndf_anisotropic(
     u: Float[ArrayLike, "*#batch 2"],
     alpha_x: Float[ArrayLike, "*#batch"],
@@ -947,6 +963,7 @@ def sample_ggx_ndf_anisotropic(
     return _math.safe_normalize(h)
 
 
+@jax.jit
 def sample_ggx_ndf(
     u: Float[ArrayLike, "*#batch 2"], alpha: Float[ArrayLike, "*#batch"]
 ) -> Float[Array, "*batch 3"]:
@@ -986,6 +1003,7 @@ def sample_ggx_ndf(
     return sample_ggx_ndf_anisotropic(u, alpha, alpha)
 
 
+@jax.jit
 def pdf_ggx_ndf(
     n_dot_h: Float[ArrayLike, "*#batch"],
     alpha: Float[ArrayLike, "*#batch"],
@@ -1029,6 +1047,7 @@ def pdf_ggx_ndf(
     return d * jnp.maximum(n_dot_h, 0.0)
 
 
+@jax.jit
 def pdf_ggx_ndf_anisotropic(
     h_local: Float[ArrayLike, "*#batch 3"],
     alpha_x: Float[ArrayLike, "*#batch"],
@@ -1069,6 +1088,7 @@ def pdf_ggx_ndf_anisotropic(
     return jnp.where(above, d * jnp.where(above, h_z, 0.0), 0.0)
 
 
+@jax.jit
 def sample_ggx_vndf(
     u: Float[ArrayLike, "*#batch 2"],
     v_local: Float[ArrayLike, "*#batch 3"],
@@ -1184,6 +1204,7 @@ def sample_ggx_vndf(
     return _normalize_consistently(h)
 
 
+@jax.jit
 def pdf_ggx_vndf(
     v_local: Float[ArrayLike, "*#batch 3"],
     h_local: Float[ArrayLike, "*#batch 3"],
@@ -1445,6 +1466,7 @@ def _azimuth_fraction(y: Array, x: Array) -> Array:
     return jnp.where(t < 0, t + 1.0, t)
 
 
+@jax.jit
 def invert_uniform_sphere(
     direction: Float[ArrayLike, "*batch 3"],
 ) -> Float[Array, "*batch 2"]:
@@ -1468,6 +1490,7 @@ def invert_uniform_sphere(
     )
 
 
+@jax.jit
 def invert_uniform_hemisphere(
     direction: Float[ArrayLike, "*batch 3"],
 ) -> Float[Array, "*batch 2"]:
@@ -1491,6 +1514,7 @@ def invert_uniform_hemisphere(
     )
 
 
+@jax.jit
 def invert_cosine_hemisphere(
     direction: Float[ArrayLike, "*batch 3"],
 ) -> Float[Array, "*batch 2"]:
@@ -1545,6 +1569,7 @@ def invert_cosine_hemisphere(
     return jnp.stack([0.5 * (a + 1.0), 0.5 * (b + 1.0)], axis=-1)
 
 
+@jax.jit
 def invert_ggx_ndf(
     h_local: Float[ArrayLike, "*#batch 3"],
     alpha_x: Float[ArrayLike, "*#batch"],
