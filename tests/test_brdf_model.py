@@ -368,7 +368,7 @@ def test_conversion_method_is_checked() -> None:
     sg = brdf.SpecularGlossinessMaterial(
         diffuse=jnp.zeros(3), specular=jnp.zeros(3), glossiness=jnp.asarray(0.8)
     )
-    # brdf.py: "method must be one of ..."; the jaxtyping hook checks the Literal
+    # jaxpbr.brdf: "method must be one of ..."; the jaxtyping hook checks the Literal
     # annotation first: "parameter 'method'".
     with pytest.raises((ValueError, TypeError), match=_names("method")):
         sg.to_metallic_roughness(method="nearest")  # type: ignore[arg-type]
@@ -942,7 +942,7 @@ def test_jit_does_not_recompile() -> None:
 def _names(arg: str) -> str:
     """A pattern for an error message that names argument ``arg``.
 
-    brdf.py's own checks say "<arg> must ..." or list "<arg>: <shape>"; under the
+    jaxpbr.brdf's own checks say "<arg> must ..." or list "<arg>: <shape>"; under the
     jaxtyping hook a shape error is caught first and reported as "parameter '<arg>'"
     (a TypeCheckError, a TypeError).
     """
