@@ -8,10 +8,11 @@ roughness**, **axis 1 is n.v**, both on ``[0, 1]`` with edge-aligned texels
 (texel ``i`` of ``size`` at ``i / (size - 1)``); each texel is fitted at ``alpha =
 perceptual_roughness_to_alpha(perceptual_roughness)``, the conversion of
 :func:`jaxpbr.brdf.evaluate`. Radiance is linear RGB in the light's units;
-positions are in any consistent length unit. The functions on arrays (the
-distribution, lookups, integrals and shading) are each one jitted program,
-compiled once per input shape and dtype, so an eager call does not compile each
-of its operations.
+positions are in any consistent length unit. :func:`ltc_matrix`,
+:func:`ltc_density`, :func:`lookup_ltc`, the polygon and ellipse integrals and
+:func:`shade_area_light` are each one jitted program, compiled once per input
+shape and dtype (and option set), so an eager call does not compile each of its
+operations.
 
 **Linearly transformed cosines** (Heitz, Dupuy, Hill, Neubelt 2016). A
 distribution :math:`D_o(\omega_o) = \max(0, \omega_{o,z}) / \pi` (the clamped

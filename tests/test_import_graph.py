@@ -16,6 +16,7 @@ one is gone, so that the lists stay current.
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "jaxpbr"
@@ -31,7 +32,7 @@ KNOWN_LONG: dict[str, int] = {
     "jaxpbr/envmap.py": 1714,
     "jaxpbr/gltf.py": 2046,
     "jaxpbr/ibl.py": 2854,
-    "jaxpbr/ltc.py": 2703,
+    "jaxpbr/ltc.py": 2704,
     "jaxpbr/sampling.py": 1611,
 }
 
@@ -90,17 +91,18 @@ def _modules() -> dict[str, Path]:
     return {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
 
 
-def _resolve(module: str, node: ast.ImportFrom) -> str:
+def _resolve(module: str, path: Path, node: ast.ImportFrom) -> str:
+    """The absolute name of what ``node``, in ``module`` (file ``path``), imports."""
     if node.level == 0:
         return node.module or ""
     base = module.split(".")
-    path = Path(_modules()[module])
     if path.name != "__init__.py":
         base = base[:-1]
     base = base[: len(base) - (node.level - 1)]
     return ".".join(base + ([node.module] if node.module else []))
 
 
+@functools.cache
 def _edges() -> tuple[dict[str, set[str]], set[tuple[str, str]]]:
     """Module -> modules it imports, and the (user, "module.name") private uses."""
     modules = _modules()
@@ -116,7 +118,7 @@ def _edges() -> tuple[dict[str, set[str]], set[tuple[str, str]]]:
                     if a.name.startswith("jaxpbr"):
                         targets.append((a.name, None, a.asname or a.name))
             elif isinstance(node, ast.ImportFrom):
-                source = _resolve(module, node)
+                source = _resolve(module, path, node)
                 if not source.startswith("jaxpbr"):
                     continue
                 for a in node.names:
