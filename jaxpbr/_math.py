@@ -13,7 +13,8 @@ division or a square root of zero.
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
+from typing import Any, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +27,47 @@ from jaxtyping import Array, ArrayLike, Float
 # has squared length >= ~1e-14 before it is numerically indistinguishable from
 # zero), yet keeps ``1/sqrt`` well away from float32 overflow.
 _TINY_SQUARED_LENGTH = 1e-30
+
+_T = TypeVar("_T")
+
+
+def register_pytree(cls: type[_T], static: tuple[str, ...] = ()) -> type[_T]:
+    """Registers a frozen dataclass as a pytree; fields in ``static`` are metadata.
+
+    The one pytree registration of the package. Unflattening bypasses ``__init__``
+    (and with it validation in ``__post_init__`` and the runtime shape checks the
+    jaxtyping hook adds in tests): JAX rebuilds pytrees with tracers, ``None`` or
+    sentinel objects as leaves (vmap's axis specs, for instance), which are not
+    arrays of the annotated shapes. ``jax.tree_util.register_dataclass`` calls
+    the constructor, so it cannot serve here. A field that is ``None`` is an empty
+    subtree: an absent optional attribute costs nothing in a traced program.
+    Static fields must be hashable; they are part of a jitted function's cache key.
+    """
+    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    unknown = set(static) - set(names)
+    if unknown:
+        raise ValueError(f"static fields {sorted(unknown)} are not fields of {cls}")
+    children = [n for n in names if n not in static]
+
+    def flatten_with_keys(obj: Any) -> tuple[list[tuple[Any, Any]], tuple[Any, ...]]:
+        keyed = [(jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in children]
+        return keyed, tuple(getattr(obj, n) for n in static)
+
+    def flatten(obj: Any) -> tuple[list[Any], tuple[Any, ...]]:
+        return [getattr(obj, n) for n in children], tuple(
+            getattr(obj, n) for n in static
+        )
+
+    def unflatten(aux: tuple[Any, ...], values: Any) -> Any:
+        obj = object.__new__(cls)
+        for name, value in zip(children, values, strict=True):
+            object.__setattr__(obj, name, value)
+        for name, value in zip(static, aux, strict=True):
+            object.__setattr__(obj, name, value)
+        return obj
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+    return cls
 
 
 def dot(

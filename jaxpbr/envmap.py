@@ -225,29 +225,7 @@ class CubeMap:
         return int(self.levels[0].shape[-1])
 
 
-def _flatten_cube(c: CubeMap) -> tuple[list[Any], None]:
-    return [c.levels, c.padded], None
-
-
-def _flatten_cube_with_keys(c: CubeMap) -> tuple[list[tuple[Any, Any]], None]:
-    return [
-        (jax.tree_util.GetAttrKey("levels"), c.levels),
-        (jax.tree_util.GetAttrKey("padded"), c.padded),
-    ], None
-
-
-def _unflatten_cube(_: None, children: Any) -> CubeMap:
-    # JAX rebuilds pytrees with tracers or sentinels as leaves (vmap axis specs):
-    # bypass __init__ and its runtime shape checks, as brdf's materials do.
-    obj: Any = object.__new__(CubeMap)
-    object.__setattr__(obj, "levels", children[0])
-    object.__setattr__(obj, "padded", children[1])
-    return obj
-
-
-jax.tree_util.register_pytree_with_keys(
-    CubeMap, _flatten_cube_with_keys, _unflatten_cube, _flatten_cube
-)
+_math.register_pytree(CubeMap)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -283,29 +261,7 @@ class EnvironmentDistribution:
         return int(self.pdf.shape[1])
 
 
-_DIST_FIELDS = ("marginal_cdf", "conditional_cdf", "pdf")
-
-
-def _flatten_dist(d: EnvironmentDistribution) -> tuple[list[Any], None]:
-    return [getattr(d, n) for n in _DIST_FIELDS], None
-
-
-def _flatten_dist_with_keys(
-    d: EnvironmentDistribution,
-) -> tuple[list[tuple[Any, Any]], None]:
-    return [(jax.tree_util.GetAttrKey(n), getattr(d, n)) for n in _DIST_FIELDS], None
-
-
-def _unflatten_dist(_: None, children: Any) -> EnvironmentDistribution:
-    obj: Any = object.__new__(EnvironmentDistribution)
-    for name, value in zip(_DIST_FIELDS, children, strict=True):
-        object.__setattr__(obj, name, value)
-    return obj
-
-
-jax.tree_util.register_pytree_with_keys(
-    EnvironmentDistribution, _flatten_dist_with_keys, _unflatten_dist, _flatten_dist
-)
+_math.register_pytree(EnvironmentDistribution)
 
 
 # --------------------------------------------------------------------------------

@@ -84,6 +84,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from jaxpbr import io as jio
 from jaxpbr import texture as tex
+from jaxpbr._math import register_pytree
 
 __all__ = [
     "ALPHA_MODES",
@@ -205,35 +206,6 @@ _build_mips = jax.jit(tex.build_mips, static_argnames=("semantic", "num_levels")
 # Pytrees
 
 
-def _register(cls: type, static: tuple[str, ...] = ()) -> type:
-    """Pytree registration: array fields are children, ``static`` ones metadata."""
-    names = [f.name for f in dataclasses.fields(cls)]
-    children = [n for n in names if n not in static]
-
-    def flatten_with_keys(obj: Any) -> tuple[list[tuple[Any, Any]], Any]:
-        return [
-            (jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in children
-        ], tuple(getattr(obj, n) for n in static)
-
-    def flatten(obj: Any) -> tuple[list[Any], Any]:
-        return [getattr(obj, n) for n in children], tuple(
-            getattr(obj, n) for n in static
-        )
-
-    def unflatten(aux: Any, values: Any) -> Any:
-        # Bypasses __init__ (and the runtime shape checks of the test hook): JAX
-        # rebuilds pytrees with tracers, None or sentinels as leaves.
-        obj: Any = object.__new__(cls)
-        for name, value in zip(children, values, strict=True):
-            object.__setattr__(obj, name, value)
-        for name, value in zip(static, aux, strict=True):
-            object.__setattr__(obj, name, value)
-        return obj
-
-    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
-    return cls
-
-
 @dataclasses.dataclass(frozen=True)
 class SceneMaterials:
     """Per-material glTF parameters, one row per material (a pytree).
@@ -304,7 +276,7 @@ class SceneMaterials:
     texture_transform: Float[Array, "num_materials num_slots 3 3"]
 
 
-_register(SceneMaterials)
+register_pytree(SceneMaterials)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -332,7 +304,7 @@ class Lights:
     outer_cone_angle: Float[Array, " num_lights"]
 
 
-_register(Lights)
+register_pytree(Lights)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -356,7 +328,7 @@ class Cameras:
     perspective: Bool[Array, " num_cameras"]
 
 
-_register(Cameras)
+register_pytree(Cameras)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -461,7 +433,7 @@ class Scene:
     info: SceneInfo
 
 
-_register(Scene, static=("info",))
+register_pytree(Scene, static=("info",))
 
 
 # --------------------------------------------------------------------------------------

@@ -57,9 +57,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
@@ -133,26 +131,6 @@ _TINY_RHO_SQUARED = 1e-20
 # Mip chains
 
 
-def _register_mip_chain(cls: type) -> type:
-    def flatten_with_keys(obj: Any) -> tuple[list[tuple[Any, Any]], Any]:
-        return [(jax.tree_util.GetAttrKey("texels"), obj.texels)], obj.shapes
-
-    def flatten(obj: Any) -> tuple[list[Any], Any]:
-        return [obj.texels], obj.shapes
-
-    def unflatten(shapes: Any, children: Any) -> Any:
-        # Bypasses __init__, as jaxpbr.raster's pytrees do: JAX rebuilds pytrees
-        # with tracers, None or sentinels as leaves.
-        obj: Any = object.__new__(cls)
-        object.__setattr__(obj, "texels", children[0])
-        object.__setattr__(obj, "shapes", shapes)
-        return obj
-
-    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
-    return cls
-
-
-@_register_mip_chain
 @dataclasses.dataclass(frozen=True)
 class MipChain:
     """A mip chain, every level's texels in one flat array (a pytree).
@@ -194,6 +172,9 @@ class MipChain:
         h, w = self.shapes[index]
         start = self.offsets[index]
         return self.texels[start : start + h * w].reshape(h, w, -1)
+
+
+_math.register_pytree(MipChain, static=("shapes",))
 
 
 def _area_matrix(n: int, m: int) -> np.ndarray:

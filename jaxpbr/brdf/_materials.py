@@ -17,6 +17,7 @@ from jax.experimental import checkify
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxpbr._math import (
+    register_pytree,
     safe_sqrt,
 )
 from jaxpbr.brdf._terms import _DEFAULT_DIELECTRIC_F0
@@ -130,28 +131,6 @@ def _index_batch(obj: Any, specs: dict[str, _Spec], index: Any) -> Any:
     return jax.tree_util.tree_map(lambda x: x[index], full)
 
 
-def _register(cls: type) -> type:
-    """Registers a frozen dataclass as a pytree whose unflatten skips validation.
-
-    JAX rebuilds pytrees with tracers, ``None`` or sentinel objects as leaves (in
-    vmap's axis specs, for instance), so validation must run only when a user
-    constructs the object, not when JAX does.
-    """
-    names = [f.name for f in dataclasses.fields(cls)]
-
-    def flatten_with_keys(obj: Any) -> tuple[list[tuple[Any, Any]], None]:
-        return [(jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in names], None
-
-    def flatten(obj: Any) -> tuple[list[Any], None]:
-        return [getattr(obj, n) for n in names], None
-
-    def unflatten(_: None, children: Any) -> Any:
-        return _unchecked(cls, dict(zip(names, children, strict=True)))
-
-    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
-    return cls
-
-
 def _unchecked(cls: type, fields: dict[str, Any]) -> Any:
     """Builds a material from already validated arrays, skipping __post_init__."""
     obj: Any = object.__new__(cls)
@@ -188,7 +167,7 @@ _EXTENSION_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
-@_register
+@register_pytree
 @dataclasses.dataclass(frozen=True, init=False)
 class MetallicRoughnessMaterial:
     r"""A metallic-roughness material (glTF 2.0 core plus its PBR extensions).
@@ -342,7 +321,7 @@ _CONVERTER_EPSILON = 1e-6
 CONVERSION_METHODS = ("exact", "khronos")
 
 
-@_register
+@register_pytree
 @dataclasses.dataclass(frozen=True, init=False)
 class SpecularGlossinessMaterial:
     r"""A specular-glossiness material (KHR_materials_pbrSpecularGlossiness).

@@ -49,12 +49,12 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from jaxpbr.raster._pytree import register
+from jaxpbr._math import register_pytree
 
 __all__ = ["ClippedTriangles", "clip_near_plane"]
 
 
-@register
+@register_pytree
 @dataclasses.dataclass(frozen=True)
 class ClippedTriangles:
     """Triangles after near-plane clipping: two outputs per input triangle.

@@ -64,12 +64,12 @@ from jaxpbr._math import (
     check_resolution,
     cross,
     dot,
+    register_pytree,
     safe_normalize,
     squared_norm,
 )
 from jaxpbr.brdf._model import _dielectric_f0_f90
 from jaxpbr.raster import shadow
-from jaxpbr.raster._pytree import register
 from jaxpbr.raster.antialias import antialias
 from jaxpbr.raster.camera import look_at, perspective, transform_points
 from jaxpbr.raster.gbuffer import GBuffer, build_scene_gbuffer, rasterize_scene
@@ -249,7 +249,7 @@ def _light_rows(lights: gltf.Lights) -> int:
 # Environment
 
 
-@register
+@register_pytree
 @dataclasses.dataclass(frozen=True)
 class Environment:
     """Everything image-based lighting needs, precomputed once (a pytree).
@@ -986,7 +986,7 @@ def orbit_scene(
 # Frames
 
 
-@register
+@register_pytree
 @dataclasses.dataclass(frozen=True)
 class Frame:
     """A rendered frame (a pytree).

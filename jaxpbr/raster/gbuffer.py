@@ -21,15 +21,15 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxpbr import _math
 from jaxpbr import texture as tex
+from jaxpbr._math import register_pytree
 from jaxpbr.gltf import ALPHA_MODES, TEXTURE_SLOTS, Scene
-from jaxpbr.raster._pytree import register
 from jaxpbr.raster.interpolation import Interpolated, interpolate
 from jaxpbr.raster.rasterizer import Visibility, rasterize
 
 __all__ = ["GBuffer", "build_gbuffer", "build_scene_gbuffer", "rasterize_scene"]
 
 
-@register
+@register_pytree
 @dataclasses.dataclass(frozen=True)
 class GBuffer:
     """Per-pixel surface attributes of the visible triangles.

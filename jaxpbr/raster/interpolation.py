@@ -30,13 +30,13 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from jaxpbr.raster._pytree import register
+from jaxpbr._math import register_pytree
 from jaxpbr.raster.rasterizer import Visibility
 
 __all__ = ["Interpolated", "interpolate"]
 
 
-@register
+@register_pytree
 @dataclasses.dataclass(frozen=True)
 class Interpolated:
     """Per-pixel attributes and their screen-space derivatives.

@@ -82,8 +82,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from jaxpbr._math import check_resolution, is_concrete, normalize_homogeneous
-from jaxpbr.raster._pytree import register
+from jaxpbr._math import (
+    check_resolution,
+    is_concrete,
+    normalize_homogeneous,
+    register_pytree,
+)
 from jaxpbr.raster.clip import _clip_indexed
 
 __all__ = ["Visibility", "rasterize"]
@@ -115,7 +119,7 @@ _MAX_ITEMS_PER_PASS = 1 << 24
 _NO_TRIANGLE = jnp.iinfo(jnp.int32).max
 
 
-@register
+@register_pytree
 @dataclasses.dataclass(frozen=True)
 class Visibility:
     r"""A visibility buffer: which triangle each pixel sees, and where in it.

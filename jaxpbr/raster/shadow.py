@@ -147,7 +147,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxpbr import _math
-from jaxpbr.raster._pytree import register
+from jaxpbr._math import register_pytree
 from jaxpbr.raster.camera import look_at, orthographic, transform_points
 from jaxpbr.raster.camera import perspective as _perspective_matrix
 from jaxpbr.raster.rasterizer import rasterize
@@ -193,7 +193,7 @@ _UP_SWITCH_COS = 0.999
 _MAX_SPOT_HALF_ANGLE = math.radians(85.0)
 
 
-@register
+@register_pytree
 @dataclasses.dataclass(frozen=True)
 class ShadowMap:
     r"""A shadow map: depth of the nearest occluder seen from a light (a pytree).
