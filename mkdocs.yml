@@ -38,9 +38,10 @@ nav:
       - jaxpbr.fit: api/fit.md
       - jaxpbr.inverse: api/inverse.md
       - jaxpbr.raster: api/raster.md
-      - jaxpbr.raster.deferred: api/deferred.md
-      - jaxpbr.raster.shadow: api/shadow.md
-      - jaxpbr.texture: api/texture.md
+      - jaxpbr.raster.texture: api/texture.md
+      - jaxpbr.render: api/render.md
+      - jaxpbr.render.deferred: api/deferred.md
+      - jaxpbr.render.shadow: api/shadow.md
       - jaxpbr.gltf: api/gltf.md
       - jaxpbr.compilation: api/compilation.md
 

@@ -196,7 +196,7 @@ def _case_prepare_environment(cfg: dict, extra: dict) -> Callable[[], Any]:
     import jax
 
     from jaxpbr import envmap
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     radiance = jax.block_until_ready(envmap.load_environment(_bundled_environment()))
     return lambda: deferred.prepare_environment(radiance)
@@ -208,7 +208,7 @@ def _render_inputs() -> dict:
     import jax
 
     from jaxpbr import envmap, gltf
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     scene = gltf.load_gltf(_demo_scene_path())
     lights = scene.lights
@@ -233,7 +233,7 @@ def _case_render(res: int) -> Callable[[dict, dict], Callable[[], Any]]:
     def case(cfg: dict, extra: dict) -> Callable[[], Any]:
         import jax
 
-        from jaxpbr.raster import deferred
+        from jaxpbr.render import deferred
 
         s = _render_inputs()
         render = jax.jit(deferred.render_scene, static_argnames=RENDER_STATIC)
@@ -255,7 +255,7 @@ def _case_image(res: int) -> Callable[[dict, dict], Callable[[], Any]]:
         import jax
 
         from jaxpbr import envmap, gltf
-        from jaxpbr.raster import deferred
+        from jaxpbr.render import deferred
 
         scene_path, env_path = _demo_scene_path(), _bundled_environment()
         render = jax.jit(deferred.render_scene, static_argnames=RENDER_STATIC)
@@ -303,7 +303,7 @@ def _case_image(res: int) -> Callable[[dict, dict], Callable[[], Any]]:
 def _render_base_color(p, scene, view, proj, lights, shadows, environment):
     """The demo scene at ``GRAD_RES`` with every material's base colour from ``p``
     (module level: ``fit_render`` takes it as a static argument)."""
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     m = scene.materials
     m = dataclasses.replace(

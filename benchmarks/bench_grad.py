@@ -80,7 +80,8 @@ def _prepare(scene_path: Path, cfg: dict, out: Path) -> dict:
     import jax
 
     from jaxpbr import demo, envmap, gltf
-    from jaxpbr.raster import antialias_topology, deferred
+    from jaxpbr.raster import antialias_topology
+    from jaxpbr.render import deferred
 
     scene = gltf.load_gltf(scene_path)
     sun = np.asarray(scene.lights.kind) == gltf.LIGHT_TYPES.index("directional")
@@ -173,7 +174,7 @@ def _visibility(maps: Any, g: Any) -> Any:
     """The sun's shadow-map visibility per pixel (``render_scene``'s)."""
     import jax
 
-    from jaxpbr.raster import shadow
+    from jaxpbr.render import shadow
 
     normal = g.geometric_normal if g.geometric_normal is not None else g.normal
     return jax.vmap(lambda m: shadow.shadow_visibility(m, g.position, normal))(maps)
@@ -182,7 +183,7 @@ def _visibility(maps: Any, g: Any) -> Any:
 def _loss_fn(case: str, res: tuple[int, int]) -> Callable:
     import jax.numpy as jnp
 
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     def loss(p, scene, view, proj, lights, maps, env, target, topology):
         scene, lights = _apply(p, scene, lights)
@@ -269,8 +270,9 @@ def _probe(y: Any, weights: list) -> Any:
 def _stages(cfg: dict, s: dict) -> dict:
     import jax
 
-    from jaxpbr.raster import antialias, deferred, transform_points
-    from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
+    from jaxpbr.raster import antialias, transform_points
+    from jaxpbr.render import deferred
+    from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
 
     res = (cfg["res"], cfg["res"])
     r = cfg["repeats"]

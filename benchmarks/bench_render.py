@@ -93,7 +93,7 @@ def _prepare(scene_path: Path, shadow_size: int, out: Path) -> dict:
     import jax
 
     from jaxpbr import envmap, gltf
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     scene = gltf.load_gltf(scene_path)
     sun = np.asarray(scene.lights.kind) == gltf.LIGHT_TYPES.index("directional")
@@ -140,7 +140,7 @@ def _setup(cfg: dict) -> dict:
 
 
 def _frame_fns(cfg: dict, res: tuple[int, int]) -> tuple[Callable, Callable]:
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     def frame(scene, view, proj, lights, maps, environment):
         return deferred.render_scene(
@@ -184,8 +184,9 @@ def _stages(cfg: dict, s: dict) -> dict:
 
     import jax
 
-    from jaxpbr.raster import deferred, shadow, transform_points
-    from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
+    from jaxpbr.raster import transform_points
+    from jaxpbr.render import deferred, shadow
+    from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
 
     res = (cfg["res"], cfg["res"])
     r = cfg["repeats"]
@@ -249,7 +250,7 @@ def _stages(cfg: dict, s: dict) -> dict:
 def _batch(cfg: dict, s: dict) -> dict:
     import jax
 
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     n, side = cfg["views"], cfg["batch_res"]
     res = (side, side)

@@ -15,8 +15,8 @@ from jaxpbr import inverse as inverse
 from jaxpbr import io as io
 from jaxpbr import ltc as ltc
 from jaxpbr import raster as raster
+from jaxpbr import render as render
 from jaxpbr import sampling as sampling
-from jaxpbr import texture as texture
 from jaxpbr import tonemap as tonemap
 from jaxpbr.brdf import MetallicRoughnessMaterial as MetallicRoughnessMaterial
 from jaxpbr.brdf import SpecularGlossinessMaterial as SpecularGlossinessMaterial
@@ -53,9 +53,9 @@ __all__ = [
     "ndf_ggx",
     "perceptual_roughness_to_alpha",
     "raster",
+    "render",
     "sampling",
     "shade_punctual",
-    "texture",
     "tonemap",
     "visibility_smith_ggx_correlated",
 ]

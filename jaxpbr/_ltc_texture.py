@@ -7,7 +7,7 @@ are that module's.
 (:func:`jaxpbr.ltc.quad_light`); the point :math:`c_0 + u\,(c_1 - c_0) + v\,(c_3 -
 c_0)` has texture coordinates :math:`(u, v) \in [0, 1]^2`: corner 0 is ``(0, 0)``,
 corner 1 is ``(1, 0)`` and corner 3 is ``(0, 1)`` (corner 2 is assumed to be
-:math:`c_1 + c_3 - c_0`). With the texture coordinates of :mod:`jaxpbr.texture`
+:math:`c_1 + c_3 - c_0`). With the texture coordinates of :mod:`jaxpbr.raster.texture`
 (glTF's) row 0 of the image lies along the edge :math:`c_0 c_1` and column 0 along
 :math:`c_0 c_3`. The emitted radiance at ``(u, v)`` is ``light.radiance *
 T(u, v)``, ``T`` the linear RGB texture.
@@ -130,8 +130,8 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from jaxpbr import ibl, ltc
-from jaxpbr import texture as _texture
 from jaxpbr._math import cross, dot, is_concrete, safe_normalize
+from jaxpbr.raster import texture as _texture
 
 __all__ = [
     "LightTexture",
@@ -397,12 +397,12 @@ def _fetch_coordinates(
 
 
 def _fetch(tex: LightTexture, uv: Array, lam: Array) -> Array:
-    r"""Trilinear fetch at level ``lam`` through :func:`jaxpbr.texture.texture`.
+    r"""Trilinear fetch at level ``lam`` through :func:`jaxpbr.raster.texture.texture`.
 
     The level is passed as derivatives: with ``duv/dx = (2^lam / W, 0)`` and
-    ``duv/dy = (0, 2^lam / H)`` the scale factor of :mod:`jaxpbr.texture` is
+    ``duv/dy = (0, 2^lam / H)`` the scale factor of :mod:`jaxpbr.raster.texture` is
     :math:`\rho = 2^\lambda`. Every level has the same size, so the flat
-    :class:`jaxpbr.texture.MipChain` simply repeats the shape.
+    :class:`jaxpbr.raster.texture.MipChain` simply repeats the shape.
     """
     h, w = tex.shape
     chain = _texture.MipChain(

@@ -69,7 +69,7 @@ import numpy as np
 from jaxpbr import compilation, envmap, gltf, tonemap
 from jaxpbr import io as jio
 from jaxpbr._math import MAX_RESOLUTION
-from jaxpbr.raster import deferred
+from jaxpbr.render import deferred
 
 __all__ = ["DEMO_SCENE", "main"]
 

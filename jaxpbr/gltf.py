@@ -5,7 +5,7 @@ The scene is a pytree of arrays that :func:`jaxpbr.raster.rasterize_scene` and
 every mesh primitive instanced by the scene's node hierarchy, **world-space**
 transforms applied (positions, normals, tangents), with a per-triangle material
 index; per-material factors and texture references (:class:`SceneMaterials`);
-textures as linear RGBA mip chains (:class:`jaxpbr.texture.MipChain`, built once
+textures as linear RGBA mip chains (:class:`jaxpbr.raster.texture.MipChain`, built once
 at load); punctual lights (:class:`Lights`) and cameras (:class:`Cameras`) in world
 space. Everything that is not an array (names, samplers, which textures each
 material slot uses) is static metadata (:class:`SceneInfo`), so ``jax.jit`` of a
@@ -13,7 +13,7 @@ function of a scene retraces only for a different asset.
 
 **Conventions.** glTF's: metres, right-handed, +Y up, a camera looks down its
 local -Z, a light shines down its local -Z; texture coordinates have ``(0, 0)`` at
-the top-left of the image (:mod:`jaxpbr.texture`). Colours are linear Rec.709:
+the top-left of the image (:mod:`jaxpbr.raster.texture`). Colours are linear Rec.709:
 the base colour, emissive and other colour textures are sRGB-decoded once at load
 by :func:`jaxpbr.color.decode_texture`, before their mip chains are built;
 vertex colours and factors are linear already (glTF 2.0 section 3.9).
@@ -22,7 +22,7 @@ vertex colours and factors are linear already (glTF 2.0 section 3.9).
 TRS, meshes and primitives (indexed or not; triangles, strips and fans), the
 attributes ``POSITION``, ``NORMAL`` (flat normals when absent, as the
 specification requires), ``TANGENT`` (generated with
-:func:`jaxpbr.texture.generate_tangents` when absent), ``TEXCOORD_n`` and
+:func:`jaxpbr.raster.texture.generate_tangents` when absent), ``TEXCOORD_n`` and
 ``COLOR_0``, any accessor component type, normalised or not (which is what
 KHR_mesh_quantization allows), sparse accessors, metallic-roughness materials with
 all their textures, texture coordinate sets and samplers, ``alphaMode`` and
@@ -83,8 +83,8 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxpbr import io as jio
-from jaxpbr import texture as tex
 from jaxpbr._math import register_pytree
+from jaxpbr.raster import texture as tex
 
 __all__ = [
     "ALPHA_MODES",
@@ -245,7 +245,7 @@ class SceneMaterials:
         texcoord: Texture coordinate set per slot (after KHR_texture_transform's
             ``texCoord`` override).
         texture_transform: KHR_texture_transform matrix per slot
-            (:func:`jaxpbr.texture.texture_transform_matrix`; identity without
+            (:func:`jaxpbr.raster.texture.texture_transform_matrix`; identity without
             the extension).
     """
 
@@ -339,7 +339,7 @@ class TextureLookup:
         texture: glTF texture index.
         texcoord: Texture coordinate set.
         chain: Index into :attr:`Scene.images` of the decoded mip chain.
-        wrap: Wrap modes ``(s, t)`` (:data:`jaxpbr.texture.WRAP_MODES`).
+        wrap: Wrap modes ``(s, t)`` (:data:`jaxpbr.raster.texture.WRAP_MODES`).
         filter: Minification filter within a level.
         mag_filter: Magnification filter.
         mip_filter: Filter between levels.
@@ -1428,7 +1428,7 @@ def load_gltf(
     and a mirroring transform (:math:`\\det M < 0`) reverses the triangle winding
     (glTF 2.0 section 3.5.3), so front faces are always counter-clockwise.
     Missing tangents are generated per primitive from the texture coordinate set
-    of its material's normal texture (:func:`jaxpbr.texture.generate_tangents`).
+    of its material's normal texture (:func:`jaxpbr.raster.texture.generate_tangents`).
 
     Args:
         path: The file, ``.gltf`` (with its buffers and images beside it or as

@@ -1,6 +1,6 @@
 r"""Inverse rendering: image losses, silhouettes and fits through the renderer.
 
-Everything in :mod:`jaxpbr.raster.deferred` is differentiable, so a parameter of a
+Everything in :mod:`jaxpbr.render.deferred` is differentiable, so a parameter of a
 render (a material factor, a texture's texels, a light, the environment's texels,
 an exposure, a tone curve's constants, the camera, vertex positions) is recovered
 from images by minimising a loss of the rendered image against the target. This
@@ -111,7 +111,7 @@ def image_loss(
         target: The image to match, same shape, same space as ``image``.
         space: A name in :data:`IMAGE_SPACES` (static).
         mask: Per-pixel weights >= 0 (e.g. :attr:`Frame.mask
-            <jaxpbr.raster.deferred.Frame.mask>` or a silhouette); ``None``:
+            <jaxpbr.render.deferred.Frame.mask>` or a silhouette); ``None``:
             all 1.
         exposure: ``k`` of the display space (ignored otherwise), > 0.
         tonemapper: A key of :data:`jaxpbr.tonemap.TONEMAPPERS`, for
@@ -374,7 +374,7 @@ def fit_render(
     ``target`` by :func:`jaxpbr.fit.minimize_with_history`. ``render`` is any
     pure function of the parameter pytree (and of traced ``data``: a scene,
     lights, an environment) to a linear image, typically a closure over
-    :func:`jaxpbr.raster.deferred.render_scene` that puts the parameters into
+    :func:`jaxpbr.render.deferred.render_scene` that puts the parameters into
     the scene. Pass the same ``render`` object on each call (it is a static
     argument: a new closure compiles anew), and the data as ``*data`` rather
     than closed over (a closed-over array is baked into the program).

@@ -17,10 +17,10 @@
 # `jaxpbr.gltf.load_gltf` reads a `.gltf` or `.glb` file into a `Scene` pytree: one
 # world-space triangle soup with a material index per triangle, the materials'
 # factors and texture references, the textures as linear RGBA mip chains
-# (`jaxpbr.texture.build_mips`, colour textures sRGB-decoded first), lights and
-# cameras. `jaxpbr.raster.gbuffer.rasterize_scene` rasterises it (culling back
+# (`jaxpbr.raster.texture.build_mips`, colour textures sRGB-decoded first), lights and
+# cameras. `jaxpbr.render.gbuffer.rasterize_scene` rasterises it (culling back
 # faces of single-sided materials) and `build_scene_gbuffer` samples the
-# textures (`jaxpbr.texture.texture`, trilinear with the interpolated UV
+# textures (`jaxpbr.raster.texture.texture`, trilinear with the interpolated UV
 # derivatives, the glTF sampler's wrap modes) into G-buffer channels: base
 # colour, metallic, perceptual roughness, occlusion, emissive and the
 # normal-mapped shading normal.
@@ -46,8 +46,8 @@ import numpy as np
 
 from jaxpbr import cli, color, raster
 from jaxpbr.gltf import load_gltf
-from jaxpbr.raster import deferred
-from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
+from jaxpbr.render import deferred
+from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
 
 SMALL = os.environ.get("JAXPBR_SMALL") == "1"
 RES = (64, 64) if SMALL else (384, 384)  # (height, width) of the G-buffers

@@ -14,7 +14,7 @@
 # %% [markdown]
 # # 08 · Rendering: glTF scenes under HDR environments, with shadows
 #
-# `jaxpbr.raster.deferred.render_scene` composes the library's primitives into a
+# `jaxpbr.render.deferred.render_scene` composes the library's primitives into a
 # frame: `rasterize_scene` and `build_scene_gbuffer` (notebook 07) give the
 # visible surface and its material per pixel, and `shade_gbuffer` adds the
 # KHR_lights_punctual lights (each shadowed by its shadow map from
@@ -46,8 +46,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from jaxpbr import cli, demo, envmap, gltf, raster, tonemap
-from jaxpbr.raster import deferred, shadow
-from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
+from jaxpbr.render import deferred, shadow
+from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
 
 SMALL = os.environ.get("JAXPBR_SMALL") == "1"
 RES = (48, 64) if SMALL else (180, 240)  # (height, width) of the renders

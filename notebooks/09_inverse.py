@@ -14,7 +14,7 @@
 # %% [markdown]
 # # 09 · Inverse rendering: materials from a render, a pose from silhouettes
 #
-# Every stage of `jaxpbr.raster.deferred.render_scene` is differentiable, so the
+# Every stage of `jaxpbr.render.deferred.render_scene` is differentiable, so the
 # parameters of a render can be recovered from its image by minimising a loss
 # between a render and the target. `jaxpbr.inverse` holds the pieces:
 # `image_loss` (the mean squared difference in linear, log or display space),
@@ -52,8 +52,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from jaxpbr import cli, demo, envmap, gltf, inverse, raster, tonemap
-from jaxpbr.raster import deferred
-from jaxpbr.raster.gbuffer import rasterize_scene
+from jaxpbr.render import deferred
+from jaxpbr.render.gbuffer import rasterize_scene
 
 SMALL = os.environ.get("JAXPBR_SMALL") == "1"
 RES = (32, 48) if SMALL else (150, 200)  # (height, width) of the material renders

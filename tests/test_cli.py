@@ -25,7 +25,7 @@ from _gltf_scenes import write_textured_quad
 
 from jaxpbr import cli, ibl, tonemap
 from jaxpbr import io as jio
-from jaxpbr.raster import deferred
+from jaxpbr.render import deferred
 
 # Tiny settings: the command's cost here is compilation, not pixels. No IBL (its
 # prefilter is one more program to compile; IBL renders are tested in

@@ -23,9 +23,9 @@ import pytest
 from _shared_data import gltf_asset, missing_asset_reason
 
 from jaxpbr import raster
-from jaxpbr import texture as tex
 from jaxpbr.gltf import SUPPORTED_EXTENSIONS, TEXTURE_SLOTS, load_gltf
-from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
+from jaxpbr.raster import texture as tex
+from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
 
 RES = (96, 96)  # every render shares this size (one G-buffer compilation per asset)
 # Textures are box-downsampled to at most this size at load: the tests look at

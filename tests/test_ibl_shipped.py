@@ -6,7 +6,7 @@ import jax
 import numpy as np
 
 from jaxpbr import ibl
-from jaxpbr.raster import deferred
+from jaxpbr.render import deferred
 
 # Rebuilding the table reorders float32 arithmetic (XLA's optimisation level,
 # thread split): bit-identical at the default -O2 it was shipped from, at most

@@ -62,8 +62,8 @@ KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
     ("jaxpbr.ibl", "jaxpbr.io._atomic_write"),
     ("jaxpbr.ltc", "jaxpbr.io._atomic_write"),
     ("jaxpbr.ltc", "jaxpbr.sampling._concentric_disk"),
-    ("jaxpbr.raster.deferred", "jaxpbr.brdf._model._dielectric_f0_f90"),
-    ("jaxpbr.raster.deferred", "jaxpbr.ltc._LIGHT_TRAILING"),
+    ("jaxpbr.render.deferred", "jaxpbr.brdf._model._dielectric_f0_f90"),
+    ("jaxpbr.render.deferred", "jaxpbr.ltc._LIGHT_TRAILING"),
     ("jaxpbr.raster.rasterizer", "jaxpbr.raster.clip._clip_indexed"),
 }
 
@@ -224,6 +224,37 @@ def test_brdf_imports_no_integrator() -> None:
     brdf = {m for m in graph if m == "jaxpbr.brdf" or m.startswith("jaxpbr.brdf.")}
     imported = set().union(*(graph[m] for m in brdf))
     assert not imported & {"jaxpbr.ibl", "jaxpbr.sampling", "jaxpbr.ltc"}
+
+
+def _reachable(graph: dict[str, set[str]], start: set[str]) -> set[str]:
+    seen: set[str] = set()
+    todo = sorted(start)
+    while todo:
+        m = todo.pop()
+        for w in graph.get(m, ()):
+            if w not in seen:
+                seen.add(w)
+                todo.append(w)
+    return seen
+
+
+# What the rasteriser's primitives may build on: the maths toolkit, colour (texture
+# decoding) and files (colour's tables).
+RASTER_MAY_IMPORT = {"jaxpbr._math", "jaxpbr.color", "jaxpbr.io"}
+
+
+def test_raster_imports_no_shading_or_assets() -> None:
+    # raster/ is the primitives (cameras, clipping, rasterisation, interpolation,
+    # textures, antialiasing); shading, lights, assets and the renderer build on
+    # it (render/), never the other way round, directly or through another module.
+    graph, _ = _edges()
+    raster = {
+        m for m in graph if m == "jaxpbr.raster" or m.startswith("jaxpbr.raster.")
+    }
+    outside = _reachable(graph, raster) - raster - RASTER_MAY_IMPORT
+    assert not outside, f"jaxpbr.raster reaches {sorted(outside)}"
+    # The reader sees the renderer's edges (the test above is not vacuous).
+    assert "jaxpbr.raster.rasterizer" in _reachable(graph, {"jaxpbr.render.deferred"})
 
 
 def test_circles_are_found() -> None:

@@ -23,17 +23,17 @@ import pytest
 from _gltf_scenes import write_textured_quad
 
 from jaxpbr import color, gltf, inverse, tonemap
-from jaxpbr import texture as tex
 from jaxpbr.raster import (
     antialias_topology,
-    deferred,
     icosphere,
     look_at,
     perspective,
     rigid_transform,
     transform_points,
 )
-from jaxpbr.raster.gbuffer import rasterize_scene
+from jaxpbr.raster import texture as tex
+from jaxpbr.render import deferred
+from jaxpbr.render.gbuffer import rasterize_scene
 
 # Acceptance for recovered parameters ("to within 1e-2").
 RECOVERY_ATOL = 1e-2

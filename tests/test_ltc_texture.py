@@ -26,7 +26,8 @@ from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
 
 from jaxpbr import _ltc_texture as lt
-from jaxpbr import ltc, texture
+from jaxpbr import ltc
+from jaxpbr.raster import texture
 
 IDENTITY = (1.0, 0.0, 0.0, 1.0)
 

@@ -4,10 +4,12 @@ After nvdiffrast (Laine et al. 2020): a few orthogonal primitives, each taking t
 previous one's outputs explicitly. :func:`rasterize` turns clip-space triangles
 into a :class:`Visibility` buffer; :func:`interpolate` turns vertex attributes and
 a visibility buffer into per-pixel attributes with screen-space derivatives;
-:func:`build_gbuffer` does that for positions, normals, texture coordinates and colours.
-Cameras (:func:`look_at`, :func:`perspective`, :func:`orthographic`) and poses
-(:func:`rigid_transform`, :func:`axis_angle_matrix`) only build matrices, and
-lights and materials stay outside.
+:func:`build_gbuffer` does that for positions, normals, texture coordinates and colours;
+:mod:`jaxpbr.raster.texture` samples textures (mip chains, filtering, normal maps);
+:func:`antialias` blends silhouettes. Cameras (:func:`look_at`, :func:`perspective`,
+:func:`orthographic`) and poses (:func:`rigid_transform`, :func:`axis_angle_matrix`)
+only build matrices. Lights, materials, shading and assets stay outside: this package
+imports none of them (:mod:`jaxpbr.render` builds a renderer on it).
 
 **Conventions, stated once.**
 
@@ -41,8 +43,7 @@ References:
     https://registry.khronos.org/OpenGL/specs/gl/glspec46.core.pdf
 """
 
-from jaxpbr.raster import deferred as deferred
-from jaxpbr.raster import shadow as shadow
+from jaxpbr.raster import texture as texture
 from jaxpbr.raster.antialias import antialias as antialias
 from jaxpbr.raster.antialias import antialias_topology as antialias_topology
 from jaxpbr.raster.camera import axis_angle_matrix as axis_angle_matrix
@@ -71,7 +72,6 @@ __all__ = [
     "axis_angle_matrix",
     "build_gbuffer",
     "clip_near_plane",
-    "deferred",
     "icosphere",
     "interpolate",
     "look_at",
@@ -79,6 +79,6 @@ __all__ = [
     "perspective",
     "rasterize",
     "rigid_transform",
-    "shadow",
+    "texture",
     "transform_points",
 ]

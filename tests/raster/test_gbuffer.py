@@ -81,8 +81,8 @@ def test_scene_culling_is_independent_of_the_clip_scale():
     # three (the orientation test of back-face culling) overflow float32.
     from jaxpbr import gltf
     from jaxpbr.cli import DEMO_SCENE
-    from jaxpbr.raster import deferred
-    from jaxpbr.raster.gbuffer import rasterize_scene
+    from jaxpbr.render import deferred
+    from jaxpbr.render.gbuffer import rasterize_scene
 
     scene = gltf.load_gltf(DEMO_SCENE)
     view, proj = deferred.orbit_scene(scene, num_views=1, aspect=1.0)
@@ -104,8 +104,8 @@ def test_orbit_cameras_frame_scenes_of_any_scale():
 
     from jaxpbr import gltf
     from jaxpbr.cli import DEMO_SCENE
-    from jaxpbr.raster import deferred
-    from jaxpbr.raster.gbuffer import rasterize_scene
+    from jaxpbr.render import deferred
+    from jaxpbr.render.gbuffer import rasterize_scene
 
     scene = gltf.load_gltf(DEMO_SCENE)
     ids = []

@@ -1,4 +1,4 @@
-"""jaxpbr.texture: sampling, wrap modes, mips, transforms, tangents, normal maps."""
+"""jaxpbr.raster.texture: sampling, wrap modes, mips, transforms, tangents, normals."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from jax.test_util import check_grads
 
 from jaxpbr import color
-from jaxpbr import texture as tex
+from jaxpbr.raster import texture as tex
 
 H, W = 8, 16  # every sampling test uses this level-0 size (one compilation each)
 

@@ -299,7 +299,7 @@ def directional_shadow_matrix(
 
     Examples:
         >>> import jax.numpy as jnp
-        >>> from jaxpbr.raster.shadow import directional_shadow_matrix
+        >>> from jaxpbr.render.shadow import directional_shadow_matrix
         >>> m = directional_shadow_matrix(jnp.array([0.0, -1.0, 0.0]),
         ...                               jnp.zeros(3), 2.0)
         >>> # Straight down: world x to the right, -z up the map; the top of the
@@ -384,7 +384,7 @@ def spot_shadow_matrix(
     Examples:
         >>> import math
         >>> import jax.numpy as jnp
-        >>> from jaxpbr.raster.shadow import spot_shadow_matrix
+        >>> from jaxpbr.render.shadow import spot_shadow_matrix
         >>> m = spot_shadow_matrix(jnp.array([0.0, 4.0, 0.0]),
         ...                        jnp.array([0.0, -1.0, 0.0]), math.pi / 4,
         ...                        near=1.0, far=4.0)
@@ -481,7 +481,7 @@ def render_shadow_map(
 
     Examples:
         >>> import jax.numpy as jnp
-        >>> from jaxpbr.raster.shadow import (directional_shadow_matrix,
+        >>> from jaxpbr.render.shadow import (directional_shadow_matrix,
         ...                                   render_shadow_map)
         >>> m = directional_shadow_matrix(jnp.array([0.0, -1.0, 0.0]),
         ...                               jnp.zeros(3), 2.0)
@@ -535,7 +535,7 @@ def shadow_visibility(
     r"""Fraction of a light's shadow-map footprint that sees a point (1 = lit).
 
     The point is moved along its normal and its window depth biased (the bias
-    model of :mod:`jaxpbr.raster.shadow`), then compared with the map's depths over a
+    model of :mod:`jaxpbr.render.shadow`), then compared with the map's depths over a
     square of half-width ``pcf_radius`` texels with bilinear (area) weights:
 
     .. math::
@@ -607,7 +607,7 @@ def shadow_visibility(
 
     Examples:
         >>> import jax.numpy as jnp
-        >>> from jaxpbr.raster.shadow import (directional_shadow_matrix,
+        >>> from jaxpbr.render.shadow import (directional_shadow_matrix,
         ...                            render_shadow_map, shadow_visibility)
         >>> m = directional_shadow_matrix(jnp.array([0.0, -1.0, 0.0]),
         ...                               jnp.zeros(3), 2.0)

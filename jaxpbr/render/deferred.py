@@ -3,12 +3,12 @@ r"""Deferred shading of G-buffers, and rendering of glTF scenes in batches.
 A frame is the composition of the library's primitives, each a separate public
 function the caller may use alone:
 
-1. :func:`jaxpbr.raster.gbuffer.rasterize_scene` and
-   :func:`~jaxpbr.raster.gbuffer.build_scene_gbuffer`: the visible surface and its
+1. :func:`jaxpbr.render.gbuffer.rasterize_scene` and
+   :func:`~jaxpbr.render.gbuffer.build_scene_gbuffer`: the visible surface and its
    material parameters per pixel;
 2. :func:`shade_gbuffer`: the radiance leaving each pixel's surface towards the
    camera: punctual lights (KHR_lights_punctual, with shadow maps from
-   :mod:`jaxpbr.raster.shadow`), polygonal area lights (:mod:`jaxpbr.ltc`), image-based
+   :mod:`jaxpbr.render.shadow`), polygonal area lights (:mod:`jaxpbr.ltc`), image-based
    lighting (:mod:`jaxpbr.ibl`) and emission, with the environment behind the
    geometry;
 3. :func:`jaxpbr.tonemap.display`: exposure, tone curve, sRGB encode.
@@ -69,11 +69,12 @@ from jaxpbr._math import (
     squared_norm,
 )
 from jaxpbr.brdf._model import _dielectric_f0_f90
-from jaxpbr.raster import shadow
 from jaxpbr.raster.antialias import antialias
 from jaxpbr.raster.camera import look_at, perspective, transform_points
-from jaxpbr.raster.gbuffer import GBuffer, build_scene_gbuffer, rasterize_scene
+from jaxpbr.raster.gbuffer import GBuffer
 from jaxpbr.raster.rasterizer import Visibility
+from jaxpbr.render import shadow
+from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
 
 #: What ``area_lights`` takes: one batch of lights of a :data:`jaxpbr.ltc.LIGHT_TYPES`
 #: type, or a list of such batches.
@@ -415,7 +416,7 @@ def gbuffer_material(gbuffer: GBuffer) -> brdf.MetallicRoughnessMaterial:
     """The per-pixel material of a scene G-buffer, with its extensions.
 
     Args:
-        gbuffer: From :func:`jaxpbr.raster.gbuffer.build_scene_gbuffer` (its
+        gbuffer: From :func:`jaxpbr.render.gbuffer.build_scene_gbuffer` (its
             ``base_color``, ``metallic`` and ``perceptual_roughness`` are
             required; the extension fields are used where set).
 
@@ -572,7 +573,7 @@ def shade_gbuffer(
     over the punctual lights (:func:`punctual_light_incidence` and
     :func:`jaxpbr.brdf.shade_punctual`, the full model with the material's
     extensions, compensated for multiple scattering), each weighted by its
-    shadow visibility :math:`V_k` (e.g. :func:`jaxpbr.raster.shadow.shadow_visibility`);
+    shadow visibility :math:`V_k` (e.g. :func:`jaxpbr.render.shadow.shadow_visibility`);
     the area lights (:func:`jaxpbr.ltc.shade_area_light`, base layer: specular
     and Lambert); the environment (:func:`jaxpbr.ibl.shade_ibl`, occluded by
     the G-buffer's ambient occlusion, with the clearcoat and sheen layered on
@@ -618,7 +619,7 @@ def shade_gbuffer(
 
     Gradient contract:
         Differentiable in every G-buffer field that shading reads (so through
-        :func:`~jaxpbr.raster.gbuffer.build_scene_gbuffer` in texels, factors,
+        :func:`~jaxpbr.render.gbuffer.build_scene_gbuffer` in texels, factors,
         vertex attributes), the material, the lights, the visibility and the
         environment's arrays, as the functions it composes; ``mask`` selects.
 
@@ -1010,9 +1011,9 @@ def shadow_maps(
     """Shadow maps of a scene's geometry for each directional and spot light.
 
     A directional light's map frames the scene's bounding sphere
-    (:func:`jaxpbr.raster.shadow.directional_shadow_matrix`); a spot light's covers its
+    (:func:`jaxpbr.render.shadow.directional_shadow_matrix`); a spot light's covers its
     outer cone from 1 % of its distance to the scene's centre to the far side of
-    the bounding sphere (:func:`jaxpbr.raster.shadow.spot_shadow_matrix`). Point
+    the bounding sphere (:func:`jaxpbr.render.shadow.spot_shadow_matrix`). Point
     lights get a map too (it is unused: they cast no shadow here).
 
     Args:
@@ -1076,8 +1077,8 @@ def render_scene(
 ) -> Frame:
     r"""Renders a glTF scene: rasterise, build the G-buffer, shade.
 
-    :func:`~jaxpbr.raster.gbuffer.rasterize_scene`,
-    :func:`~jaxpbr.raster.gbuffer.build_scene_gbuffer` and
+    :func:`~jaxpbr.render.gbuffer.rasterize_scene`,
+    :func:`~jaxpbr.render.gbuffer.build_scene_gbuffer` and
     :func:`shade_gbuffer` with the lights' shadow visibility read from
     ``shadows`` (:func:`shadow_maps`, computed once for all views). ``view`` and
     ``projection`` may carry a batch of views (rasterised in one call); for
@@ -1107,7 +1108,7 @@ def render_scene(
             gradients w.r.t. vertex positions and camera their silhouettes'
             motion; ``None``: not antialiased.
         visibility: The visibility buffer of these views
-            (:func:`~jaxpbr.raster.gbuffer.rasterize_scene` of the same clip
+            (:func:`~jaxpbr.render.gbuffer.rasterize_scene` of the same clip
             positions), reused instead of rasterising again: a fit of materials,
             lights or textures under a fixed camera and geometry rasterises once,
             outside its loop. Its resolution must be ``resolution``.

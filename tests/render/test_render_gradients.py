@@ -22,14 +22,9 @@ from _gltf_scenes import write_textured_quad
 from test_render import RESOLUTION, H, R, cameras, sun, write_scene
 
 from jaxpbr import color, gltf, tonemap
-from jaxpbr.raster import (
-    antialias_topology,
-    deferred,
-    look_at,
-    perspective,
-    transform_points,
-)
-from jaxpbr.raster.gbuffer import rasterize_scene
+from jaxpbr.raster import antialias_topology, look_at, perspective, transform_points
+from jaxpbr.render import deferred
+from jaxpbr.render.gbuffer import rasterize_scene
 
 # Central differences in float32 of an image sum: step 1e-2 of parameters of
 # order 1 keeps the truncation error (h^2 f''') and the rounding error (eps |f| /

@@ -14,7 +14,8 @@ from _tolerances import atol, rtol
 from jaxtyping import TypeCheckError
 
 from jaxpbr import brdf, envmap, gltf, ibl, ltc
-from jaxpbr.raster import GBuffer, deferred
+from jaxpbr.raster import GBuffer
+from jaxpbr.render import deferred
 
 KIND = {name: i for i, name in enumerate(gltf.LIGHT_TYPES)}
 

@@ -22,8 +22,9 @@ import numpy as np
 import pytest
 
 from jaxpbr import gltf
-from jaxpbr.raster import deferred, icosphere, look_at, perspective, transform_points
-from jaxpbr.raster.gbuffer import build_scene_gbuffer, rasterize_scene
+from jaxpbr.raster import icosphere, look_at, perspective, transform_points
+from jaxpbr.render import deferred
+from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
 
 RESOLUTION = (48, 64)
 # Batched and unbatched programs are fused differently by XLA, so float32 results
@@ -328,7 +329,7 @@ _SHARDED = textwrap.dedent(
     sys.path.insert(0, sys.argv[2])
     from test_render import RESOLUTION, cameras, sun
     from jaxpbr import gltf
-    from jaxpbr.raster import deferred
+    from jaxpbr.render import deferred
 
     assert len(jax.devices()) == 4, jax.devices()
     scene = gltf.load_gltf(sys.argv[1])

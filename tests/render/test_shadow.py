@@ -1,4 +1,4 @@
-"""Tests of jaxpbr.raster.shadow against analytic shadows.
+"""Tests of jaxpbr.render.shadow against analytic shadows.
 
 Scenes: a unit icosphere (radius R, centre at height H) over the ground plane
 y = 0, lit by a directional light straight down, one 30 degrees from the vertical
@@ -10,7 +10,7 @@ lies between the shadows of those two spheres.
 
 Shadow-map texels are the unit of every margin: a point's lookup compares texel
 centres up to sqrt(2) (pcf_radius + 1/2) texels away (module docstring of
-jaxpbr.raster.shadow), so that is how far from the true boundary the visibility can
+jaxpbr.render.shadow), so that is how far from the true boundary the visibility can
 still be fractional; the normal offset adds nu sin^2(theta) texels of sideways
 shift on oblique receivers.
 
@@ -30,7 +30,8 @@ import jaxtyping
 import numpy as np
 import pytest
 
-from jaxpbr.raster import icosphere, shadow
+from jaxpbr.raster import icosphere
+from jaxpbr.render import shadow
 
 RES = 128
 R, H = 1.0, 2.0  # sphere radius and centre height
