@@ -45,7 +45,7 @@ TEST_XLA_FLAGS ?= --xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitte
 CPU := JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$(JAX_CACHE) \
 	JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0.5 XLA_FLAGS="$(TEST_XLA_FLAGS)"
 # Directories that do not exist yet (git keeps no empty ones) are left out.
-LINT_PATHS := $(wildcard jaxpbr tests benchmarks notebooks)
+LINT_PATHS := $(wildcard jaxpbr tests benchmarks notebooks scripts)
 SITE_DIR ?= site
 BENCHMARKS ?= $(wildcard benchmarks/bench_*.py)
 

@@ -153,15 +153,16 @@ def _nm_fit(num_cells: int, size: int) -> tuple[float, float]:
     import jax.numpy as jnp
     from scipy.optimize import minimize
 
-    from jaxpbr import brdf, ltc
+    from jaxpbr import brdf
+    from jaxpbr.ltc import _lobe
 
     with jax.enable_x64(True):
         alpha = float(brdf.perceptual_roughness_to_alpha(0.5))
         mus = np.linspace(1.0, 0.0, size)[:num_cells]
         data = []
         for mu in mus:
-            l, w = ltc._quadrature(jnp.float64(mu), jnp.float64(alpha))
-            f, _ = ltc._lobe(jnp.float64(mu), jnp.float64(alpha), l)
+            l, w = _lobe._quadrature(jnp.float64(mu), jnp.float64(alpha))
+            f, _ = _lobe._lobe(jnp.float64(mu), jnp.float64(alpha), l)
             t = np.asarray(f / jnp.sum(w * f))
             ln = np.asarray(l)
             mean = np.sum((np.asarray(w) * t)[:, None] * ln, 0)

@@ -49,8 +49,8 @@ START = time.perf_counter()
 # %% [markdown]
 # ## 1. The shipped table and its fit error
 #
-# Made by `python -m jaxpbr.ltc jaxpbr/data/ltc_ggx_64.npz`. Per cell: the four
-# entries of `M^-1`, the magnitude `E` (directional albedo of `D V`), the
+# Made by `python scripts/fit_ltc_table.py jaxpbr/data/ltc_ggx_64.npz`. Per cell:
+# the four entries of `M^-1`, the magnitude `E` (directional albedo of `D V`), the
 # Fresnel part `B`, and the fit error `∫|D_LTC - t|` over the hemisphere, which
 # bounds the error of every light's integral relative to the albedo.
 

@@ -21,9 +21,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "jaxpbr"
 
-KNOWN_CIRCLES: set[frozenset[str]] = {
-    frozenset({"jaxpbr.ltc", "jaxpbr._ltc_texture"}),
-}
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 # A module is a room to be known: at most MAX_LINES lines. The modules above it,
 # with the length each may not exceed until it is split.
@@ -32,20 +30,10 @@ KNOWN_LONG: dict[str, int] = {
     "jaxpbr/envmap.py": 1714,
     "jaxpbr/gltf.py": 2046,
     "jaxpbr/ibl.py": 2854,
-    "jaxpbr/ltc.py": 2704,
     "jaxpbr/sampling.py": 1611,
 }
 
 KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._apply"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._broadcast_inputs"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._check_shading_inputs"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._clipped_vector_sum"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._f0_with_option_batch"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._frame"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._local"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._mis_estimate"),
-    ("jaxpbr._ltc_texture", "jaxpbr.ltc._reference_frame"),
     ("jaxpbr.color", "jaxpbr.io._atomic_write_bytes"),
     ("jaxpbr.ibl", "jaxpbr.brdf._dfg._FORMAT_VERSION"),
     ("jaxpbr.ibl", "jaxpbr.brdf._dfg._MIN_ALBEDO"),
@@ -60,8 +48,8 @@ KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
     ("jaxpbr.ibl", "jaxpbr.brdf._terms._MIN_SHEEN_ALPHA"),
     ("jaxpbr.ibl", "jaxpbr.brdf._terms._charlie_lambda"),
     ("jaxpbr.ibl", "jaxpbr.io._atomic_write"),
-    ("jaxpbr.ltc", "jaxpbr.io._atomic_write"),
-    ("jaxpbr.ltc", "jaxpbr.sampling._concentric_disk"),
+    ("jaxpbr.ltc._table", "jaxpbr.io._atomic_write"),
+    ("jaxpbr.ltc._reference", "jaxpbr.sampling._concentric_disk"),
     ("jaxpbr.raster.deferred", "jaxpbr.brdf._model._dielectric_f0_f90"),
     ("jaxpbr.raster.deferred", "jaxpbr.ltc._LIGHT_TRAILING"),
     ("jaxpbr.raster.rasterizer", "jaxpbr.raster.clip._clip_indexed"),

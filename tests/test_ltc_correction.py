@@ -29,6 +29,7 @@ from test_ltc import (
 from test_ltc_disk import _round_lights
 
 from jaxpbr import ltc
+from jaxpbr.ltc import _shading
 
 # The cells' integrals sum to the polygon's: the edge sums of shared edges
 # cancel, up to float64 rounding of ~100 arcs.
@@ -104,7 +105,7 @@ def test_cells_tile_the_polygon(x64: None, sides: int) -> None:
         minvs += [np.array([1.0, 0.0, 0.0, 1.0]), np.asarray(minv, np.float64)]
     corners = jnp.asarray(np.stack(polygons))
     m = jnp.asarray(np.stack(minvs))
-    cells = ltc._polygon_cells(corners, k)
+    cells = _shading._polygon_cells(corners, k)
     count = k * k if sides == 4 else sides * k * k
     assert cells.shape == (len(polygons), count, 4 if sides == 4 else 3, 3)
     whole = ltc.polygon_integral(m, corners, double_sided=True)

@@ -23,6 +23,7 @@ from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
 
 from jaxpbr import ltc, sampling
+from jaxpbr.ltc import _lights
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 1.0])
 
@@ -189,7 +190,7 @@ def test_sphere_under_a_cosine_is_snyders_cap(x64: None) -> None:
     d = np.array([[math.cos(e), 0.3, math.sin(e)] for e, _ in cases])
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     radius = np.array([r for _, r in cases])
-    disk = jax.jit(ltc._sphere_as_disk)(jnp.asarray(1.5 * d), jnp.asarray(radius))
+    disk = jax.jit(_lights._sphere_as_disk)(jnp.asarray(1.5 * d), jnp.asarray(radius))
     got = np.asarray(_INTEGRAL(IDENTITY, *disk, double_sided=True))
     above, across = [], []
     for g, dz, r in zip(got, d[:, 2], radius, strict=True):
@@ -246,7 +247,7 @@ def test_sphere_reference_equals_its_disk_of_tangency() -> None:
     # _sphere_as_disk and of both samplers.
     _, sphere, args = _round_lights(12, 1)
     # The shading points are at the origin: relative and world positions agree.
-    centre, u, w = ltc._sphere_as_disk(sphere.centre - args[0], sphere.radius)
+    centre, u, w = _lights._sphere_as_disk(sphere.centre - args[0], sphere.radius)
     disk = ltc.DiskLight(centre, u, w, sphere.radiance, jnp.ones(12, bool))
     a = ltc.area_light_reference(jax.random.key(1), sphere, *args, num_samples=8192)
     b = ltc.area_light_reference(jax.random.key(2), disk, *args, num_samples=8192)

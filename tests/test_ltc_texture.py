@@ -1,4 +1,4 @@
-"""Tests of ``jaxpbr._ltc_texture``: prefiltered textured quad lights with LTC.
+"""Tests of ``jaxpbr.ltc._texture``: prefiltered textured quad lights with LTC.
 
 References (STYLE.md section 7.1): the untextured LTC shading of
 :mod:`jaxpbr.ltc` (a constant texture must reproduce it), midpoint quadrature
@@ -25,8 +25,9 @@ from _tolerances import MONTE_CARLO_SIGMAS
 from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
 
-from jaxpbr import _ltc_texture as lt
 from jaxpbr import ltc, texture
+from jaxpbr.ltc import _integrals
+from jaxpbr.ltc import _texture as lt
 
 IDENTITY = (1.0, 0.0, 0.0, 1.0)
 
@@ -82,7 +83,7 @@ RATIO_MEDIAN = 0.01
 RATIO_P90 = 0.07
 RATIO_MAX = 0.40
 # (c) Full textured LTC against textured MC, relative: dominated by the
-#     untextured LTC error (jaxpbr.ltc documents median 4 %, max 3.2 over its
+#     untextured LTC error (docs/results.md: median 4 %, max 3.2 over the LTC's
 #     acceptance set), so only the median is pinned. Measured: median 0.045, p90
 #     0.47, max 5.5 (a blob's dark part in the tail of a narrow lobe).
 FULL_MEDIAN = 0.07
@@ -324,7 +325,7 @@ def test_fetch_point_lies_on_the_light() -> None:
     cells = rng.integers(10, 64, (count, 2))
     minv = jnp.asarray(np.asarray(table.minv)[cells[:, 0], cells[:, 1]])
     for m in (jnp.broadcast_to(jnp.asarray(IDENTITY, jnp.float32), minv.shape), minv):
-        p = ltc._apply(m[:, None, :], light.corners)
+        p = _integrals._apply(m[:, None, :], light.corners)
         integral = np.asarray(ltc.polygon_integral(m, light.corners, double_sided=True))
         uv, _ = jax.jit(lt._fetch_coordinates, static_argnums=1)(p, 1.0)
         # Lights of integral >= 1e-4 (angular size >~ 0.02): for smaller ones
@@ -592,7 +593,9 @@ def test_against_monte_carlo() -> None:
         tex = lt.prefilter_light_texture(image)
         # (a) The fetch alone, specular and diffuse, against exact quadrature.
         for m in (minv, identity):
-            got = np.asarray(fetch(tex, ltc._apply(m[:, None, :], light.corners)))
+            got = np.asarray(
+                fetch(tex, _integrals._apply(m[:, None, :], light.corners))
+            )
             want = np.asarray(average(light, m, jnp.asarray(image)))
             fetch_err.append((np.abs(got - want) / peak)[visible])
         # (b) and (c) against Monte Carlo.

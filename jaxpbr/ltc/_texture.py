@@ -1,7 +1,6 @@
 r"""Textured (prefiltered) quad lights with linearly transformed cosines.
 
-Re-exported by :mod:`jaxpbr.ltc`; conventions (local frame, tables, orientation)
-are that module's.
+Conventions (local frame, tables, orientation) are those of :mod:`jaxpbr.ltc`.
 
 **Texture coordinates on the light.** A textured light is a parallelogram
 (:func:`jaxpbr.ltc.quad_light`); the point :math:`c_0 + u\,(c_1 - c_0) + v\,(c_3 -
@@ -45,7 +44,7 @@ spherical polygon, a convex cone, so the fetch point always lies **on the
 clipped light**: ``(u, v)`` stays in :math:`[0, 1]^2` (up to rounding), where the
 paper's orthogonal projection leaves the light for lights seen at an angle and
 needs a padded texture. (3) It accounts for the horizon clipping. Measured
-against the paper's choice below (**Accuracy**).
+against the paper's choice in ``docs/results.md``.
 
 *Blur width: the cosine's footprint.* On a plane parallel to the horizon at
 distance ``h`` the clamped cosine has the area density :math:`h^2 / (\pi (h^2 +
@@ -87,22 +86,8 @@ renormalisation of the footprint truncated by the light's edge (the paper pads
 the texture and renormalises by a blurred coverage mask instead, which loses
 the mean). Clamping suffices because the fetch point lies on the light (above).
 
-**Accuracy** (``tests/test_ltc_texture.py``; 45 lights: ceiling, tilted, wall
-and large lights, ``n.v`` and perceptual roughness in ``{0.2, 0.5, 1}``; a
-gradient, a blob and 2 x 2 and 4 x 4 checkerboards on 32 x 32 texels; errors in
-units of the texture's maximum). The fetch against the exact LTC-weighted
-average of the texture over the light, specular and diffuse: median 0.0002,
-p90 0.039, max 0.31 (a checkerboard under a narrow grazing lobe, whose
-footprint on the light is elongated where the blur is isotropic); gradient
-alone: median 0.006, p90 0.048. The paper's orthogonal projection with the same
-levels: median 0.004, p90 0.083, max 0.39 (gradient: median 0.026, p90 0.13).
-Without the cap on the blur both choices reach p90 0.036: the cap halves the
-gradient's error (median 0.014 to 0.006) and raises the blob's (0.0065 to
-0.009); it is kept for its derivation, not tuned on these lights. The texture
-factor (textured over untextured) against Monte Carlo with the GGX lobe:
-median 0.005, p90 0.043, max 0.27 (it adds the difference between the LTC's and
-the GGX lobe's weights over the light); the rest of the error is the
-untextured LTC's (:mod:`jaxpbr.ltc`).
+The measured errors of the fetch, of the paper's orthogonal projection and of the
+cap, on 45 lights, are in ``docs/results.md``.
 
 References:
     Heitz, Dupuy, Hill, Neubelt. "Real-Time Polygonal-Light Shading with
@@ -129,9 +114,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
-from jaxpbr import ibl, ltc
+from jaxpbr import ibl
 from jaxpbr import texture as _texture
 from jaxpbr._math import cross, dot, is_concrete, safe_normalize
+from jaxpbr.ltc._integrals import _apply, _clipped_vector_sum
+from jaxpbr.ltc._lights import AreaLight, _broadcast_inputs, _frame, _local
+from jaxpbr.ltc._reference import _mis_estimate, _reference_frame
+from jaxpbr.ltc._shading import _check_shading_inputs, _f0_with_option_batch
+from jaxpbr.ltc._table import LTCTable, lookup_ltc
 
 __all__ = [
     "LightTexture",
@@ -356,8 +346,9 @@ def _fetch_coordinates(
     r"""Fetch point ``(u, v)`` (unclamped) and level ``lambda`` for the quad ``p``.
 
     ``p`` is the light in the LTC's cosine space (any scale). ``texel_scale`` is
-    :math:`\sqrt{W H}` of the texture. ``f``: :func:`jaxpbr.ltc._clipped_vector_sum` of
-    ``p`` if already computed. Derivations in the module docstring.
+    :math:`\sqrt{W H}` of the texture. ``f``:
+    :func:`jaxpbr.ltc._integrals._clipped_vector_sum` of ``p`` if already computed.
+    Derivations in the module docstring.
     """
     p0 = p[..., 0, :]
     e1 = p[..., 1, :] - p0
@@ -368,7 +359,7 @@ def _fetch_coordinates(
     area2_safe = jnp.where(good_area, area2, jnp.ones_like(area2))
     # Vector form factor of the clipped polygon (its sign is irrelevant: the line
     # through the origin meets the plane at one point either way).
-    f = ltc._clipped_vector_sum(p) if f is None else f
+    f = _clipped_vector_sum(p) if f is None else f
     f_dot_n = dot(f, normal)
     p0_dot_n = dot(p0, normal)
     f2 = dot(f, f)
@@ -439,7 +430,7 @@ def _textured_integral(
     form factor, :math:`I = -F_z / 2\pi` (:func:`jaxpbr.ltc.polygon_integral`,
     same operations in the same order), and its direction is the fetch's.
     """
-    f = ltc._clipped_vector_sum(p)
+    f = _clipped_vector_sum(p)
     signed = -f[..., 2] / (2.0 * math.pi)
     integral = jnp.where(double_sided, jnp.abs(signed), jnp.maximum(signed, 0.0))
     h, w = tex.shape
@@ -451,7 +442,7 @@ def _textured_integral(
 
 
 def _check_light(light: Any) -> None:
-    if isinstance(light, ltc.AreaLight) and light.corners.shape[-2] != 4:
+    if isinstance(light, AreaLight) and light.corners.shape[-2] != 4:
         raise ValueError(
             "light must be a parallelogram with 4 corners (quad_light), got "
             f"{light.corners.shape[-2]} corners"
@@ -459,8 +450,8 @@ def _check_light(light: Any) -> None:
 
 
 def shade_textured_area_light(
-    table: ltc.LTCTable,
-    light: ltc.AreaLight,
+    table: LTCTable,
+    light: AreaLight,
     texture: LightTexture,
     position: Float[ArrayLike, "*#batch 3"],
     n: Float[ArrayLike, "*#batch 3"],
@@ -526,6 +517,7 @@ def shade_textured_area_light(
         https://doi.org/10.1145/2897824.2925895
 
     Examples:
+        >>> from jaxpbr import ltc
         >>> light = ltc.quad_light(jnp.array([0.0, 0.0, 2.0]),
         ...                        jnp.array([0.0, 1.0, 0.0]),
         ...                        jnp.array([1.0, 0.0, 0.0]), jnp.ones(3))
@@ -537,23 +529,23 @@ def shade_textured_area_light(
         >>> round(float(rgb[0]), 3)  # twice shade_area_light's 0.2266
         0.453
     """
-    ltc._check_shading_inputs(light, perceptual_roughness)
+    _check_shading_inputs(light, perceptual_roughness)
     _check_light(light)
     if not isinstance(texture, LightTexture):
         raise ValueError(
             f"texture must be a LightTexture, got {type(texture).__name__}"
         )
-    f0 = ltc._f0_with_option_batch(f0, f90, diffuse_color)
-    light, x, n, v, pr, f0, dtype = ltc._broadcast_inputs(
+    f0 = _f0_with_option_batch(f0, f90, diffuse_color)
+    light, x, n, v, pr, f0, dtype = _broadcast_inputs(
         light, position, n, v, perceptual_roughness, f0
     )
-    t, b, nn = ltc._frame(n, v)
+    t, b, nn = _frame(n, v)
     mu = jnp.clip(dot(nn, v), 0.0, 1.0)
-    minv, e, bias = ltc.lookup_ltc(table, mu, pr)
+    minv, e, bias = lookup_ltc(table, mu, pr)
     rel = light.corners - x[..., None, :]
-    local = ltc._local(rel, t[..., None, :], b[..., None, :], nn[..., None, :])
+    local = _local(rel, t[..., None, :], b[..., None, :], nn[..., None, :])
     spec, tex_spec = _textured_integral(
-        texture, ltc._apply(minv[..., None, :], local), light.double_sided
+        texture, _apply(minv[..., None, :], local), light.double_sided
     )
     f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
     scale = f0 * (e - bias)[..., None] + f90 * bias[..., None]
@@ -573,7 +565,7 @@ def shade_textured_area_light(
 
 def textured_area_light_reference(
     key: PRNGKeyArray,
-    light: ltc.AreaLight,
+    light: AreaLight,
     texture_image: Float[ArrayLike, "height width 3"],
     position: Float[ArrayLike, "*#batch 3"],
     n: Float[ArrayLike, "*#batch 3"],
@@ -616,6 +608,7 @@ def textured_area_light_reference(
             width, 3)``, or as :func:`shade_textured_area_light`.
 
     Examples:
+        >>> from jaxpbr import ltc
         >>> light = ltc.quad_light(jnp.array([0.0, 0.0, 2.0]),
         ...                        jnp.array([0.0, 1.0, 0.0]),
         ...                        jnp.array([1.0, 0.0, 0.0]), jnp.ones(3))
@@ -626,7 +619,7 @@ def textured_area_light_reference(
         >>> round(float(ref.radiance[0]), 2)  # shade_textured_area_light: 0.453
         0.46
     """
-    ltc._check_shading_inputs(light, perceptual_roughness)
+    _check_shading_inputs(light, perceptual_roughness)
     _check_light(light)
     if isinstance(num_samples, bool) or not isinstance(num_samples, int):
         raise ValueError(f"num_samples must be an int >= 2, got {num_samples!r}")
@@ -637,7 +630,7 @@ def textured_area_light_reference(
         raise ValueError(
             f"texture_image must have shape (height, width, 3), got {image.shape}"
         )
-    f0 = ltc._f0_with_option_batch(f0, f90)
+    f0 = _f0_with_option_batch(f0, f90)
     return _textured_reference(
         key, light, image, position, n, v, perceptual_roughness, f0, f90, num_samples
     )
@@ -692,7 +685,7 @@ def _textured_quad_technique(c: Array, image: Array) -> tuple[Any, Any, Array]:
 @functools.partial(jax.jit, static_argnames=("num_samples",))
 def _textured_reference(
     key: Array,
-    light: ltc.AreaLight,
+    light: AreaLight,
     image: Array,
     position: Any,
     n: Any,
@@ -705,14 +698,14 @@ def _textured_reference(
     # The estimator of jaxpbr.ltc.area_light_reference (balance heuristic over
     # the light's technique above and GGX visible-normal sampling; derivation
     # there) with the texture as a per-direction radiance factor.
-    light, x, v_loc, alpha, f0, f90, local = ltc._reference_frame(
+    light, x, v_loc, alpha, f0, f90, local = _reference_frame(
         light, position, n, v, perceptual_roughness, f0, f90
     )
     sample, pdf, front = _textured_quad_technique(
         local(light.corners - x[..., None, :]), image.astype(v_loc.dtype)
     )
     emits = front[..., 0] | light.double_sided
-    return ltc._mis_estimate(
+    return _mis_estimate(
         key,
         v_loc,
         alpha,

@@ -1,0 +1,362 @@
+r"""The Monte Carlo reference of the area lights: :func:`area_light_reference`.
+
+It integrates the same light and lobe (:func:`jaxpbr.brdf.specular_lobe`) by
+Monte Carlo, with multiple importance sampling of the light's area and of the GGX
+visible normals (derivation above the code), and returns the estimate with its
+standard error (:class:`jaxpbr.ibl.ReferenceEstimate`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
+
+from jaxpbr import brdf, ibl, sampling
+from jaxpbr._math import cross, dot, safe_normalize
+from jaxpbr.ltc._lights import (
+    AreaLight,
+    DiskLight,
+    SphereLight,
+    _broadcast_inputs,
+    _frame,
+    _local,
+)
+from jaxpbr.ltc._shading import _check_shading_inputs, _f0_with_option_batch
+
+
+def _polygon_normal(c: Array) -> tuple[Array, Array]:
+    """Unit normal (right-handed in corner order) and area of a convex polygon."""
+    c0 = c[..., :1, :]
+    e1 = c[..., 1:-1, :] - c0
+    e2 = c[..., 2:, :] - c0
+    twice = jnp.sum(cross(e1, e2), axis=-2)
+    area = 0.5 * jnp.sqrt(dot(twice, twice))
+    return safe_normalize(twice), area
+
+
+def area_light_reference(
+    key: PRNGKeyArray,
+    light: AreaLight | DiskLight | SphereLight,
+    position: Float[ArrayLike, "*#batch 3"],
+    n: Float[ArrayLike, "*#batch 3"],
+    v: Float[ArrayLike, "*#batch 3"],
+    perceptual_roughness: Float[ArrayLike, "*#batch"],
+    f0: Float[ArrayLike, "*#batch 3"],
+    *,
+    f90: Float[ArrayLike, "*#batch 3"] | float = 1.0,
+    num_samples: int = 4096,
+) -> ibl.ReferenceEstimate:
+    r"""Monte Carlo reference of the specular radiance from an area light.
+
+    .. math:: L_o = \int_P L\,f(v, l)\,(n\cdot l)\,d\omega_l, \qquad
+       f = D\,V\,F \ (\text{:func:`jaxpbr.brdf.specular_lobe`})
+
+    Multiple importance sampling with the balance heuristic, one sample of each
+    technique per iteration: ``p_a``, a point of the light: for a polygon, a
+    uniform point ``y`` (a triangle of the fan chosen by area, then uniform in
+    it), for a disk a uniform point (the concentric map), both of solid-angle
+    density :math:`p_a(l) = \lVert y - x\rVert^2 / (A\,|n_L\cdot l|)`, and for
+    a sphere a uniform direction of its cone, :math:`p_a = 1 / (2\pi (1 -
+    \cos\sigma))`; and
+    ``p_b``, reflection about a GGX visible normal
+    (:func:`jaxpbr.sampling.sample_ggx_vndf`), density :math:`D_v(h) / (4\,v\cdot
+    h)`, which hits the light or not. Each iteration's estimate
+
+    .. math:: Y = \frac{L f(l_a) (n\cdot l_a)}{p_a(l_a) + p_b(l_a)} +
+       \frac{[l_b \in P]\,L f(l_b) (n\cdot l_b)}{p_a(l_b) + p_b(l_b)}
+
+    is unbiased (:math:`E[Y] = \int_P L f \cos\,(p_a + p_b) / (p_a + p_b)`), with
+    the variance of the better technique wherever one is good: light sampling
+    for small or distant lights, BRDF sampling for large lights and narrow lobes.
+    Single-sided lights emit only towards their front (``(x - c_0)\cdot n_L >
+    0``); a sphere emits towards every point outside it (``x`` must be).
+
+    Args:
+        key: PRNG key (the same uniform numbers serve every batch element).
+        light: The light.
+        position: Shading point.
+        n: Unit shading normal.
+        v: Unit direction towards the viewer (``n.v > 0``).
+        perceptual_roughness: In ``[0, 1]``.
+        f0: RGB reflectance at normal incidence.
+        f90: RGB reflectance at grazing incidence.
+        num_samples: Iterations (static); two directions each.
+
+    Returns:
+        A :class:`jaxpbr.ibl.ReferenceEstimate`: the radiance and its standard
+        error (sample standard deviation of ``Y`` over ``sqrt(num_samples)``).
+
+    Raises:
+        ValueError: If ``num_samples < 2`` or as :func:`shade_area_light`.
+
+    Examples:
+        >>> from jaxpbr.ltc import quad_light
+        >>> light = quad_light(jnp.array([0.0, 0.0, 2.0]), jnp.array([0.0, 1.0, 0.0]),
+        ...                    jnp.array([1.0, 0.0, 0.0]), jnp.ones(3))
+        >>> ref = area_light_reference(jax.random.key(0), light, jnp.zeros(3),
+        ...                            jnp.array([0.0, 0.0, 1.0]),
+        ...                            jnp.array([0.0, 0.0, 1.0]), 0.5, jnp.ones(3))
+        >>> round(float(ref.radiance[0]), 2)
+        0.23
+    """
+    _check_shading_inputs(light, perceptual_roughness)
+    if not isinstance(num_samples, int) or num_samples < 2:
+        raise ValueError(f"num_samples must be an int >= 2, got {num_samples!r}")
+    f0 = _f0_with_option_batch(f0, f90)
+    return _reference(
+        key, light, position, n, v, perceptual_roughness, f0, f90, num_samples
+    )
+
+
+# Each light's sampling technique "a" for the reference, in the local frame of
+# the shading point (the origin), its geometry expanded over a sample axis:
+# sample(u) -> (l, p_a(l), w) and pdf(l) -> (p_a(l), w) (zero where l misses the
+# light), both solid-angle densities, w the radiance factor at l (1 here: the
+# lights are uniform), and whether the light emits towards the origin.
+
+
+def _polygon_technique(c: Array) -> tuple[Any, Any, Array]:
+    # A triangle of the fan c0 ci ci+1 chosen by area, then a uniform point of it
+    # (sqrt warp); p_a = |y|^2 / (A |n_L . l|) for the polygon's area A.
+    n_light, area = _polygon_normal(c)
+    c0 = c[..., 0, :]
+    e1 = c[..., 1:-1, :] - c0[..., None, :]
+    e2 = c[..., 2:, :] - c0[..., None, :]
+    tri = 0.5 * jnp.sqrt(jnp.maximum(dot(cross(e1, e2), cross(e1, e2)), 0.0))
+    cdf = jnp.cumsum(tri, axis=-1)
+
+    def pdf_at(l: Array, d2: Array) -> Array:
+        cos_l = jnp.abs(dot(n_light, l))
+        return jnp.where(cos_l > 0, d2 / (area * jnp.where(cos_l > 0, cos_l, 1.0)), 0.0)
+
+    def sample(u: Array) -> tuple[Array, Array, float]:
+        target = u[..., 0:1] * cdf[..., -1:]
+        index = jnp.minimum(
+            jnp.sum((target >= cdf).astype(jnp.int32), axis=-1), tri.shape[-1] - 1
+        )
+        pick = jax.nn.one_hot(index, tri.shape[-1], dtype=c.dtype)
+        lower = jnp.sum(pick * (cdf - tri), axis=-1)
+        width = jnp.sum(pick * tri, axis=-1)
+        u0 = jnp.clip((target[..., 0] - lower) / jnp.where(width > 0, width, 1.0), 0, 1)
+        s = jnp.sqrt(u0)
+        a1 = jnp.sum(pick[..., None] * e1, axis=-2)
+        a2 = jnp.sum(pick[..., None] * e2, axis=-2)
+        y = c0 + (s * (1.0 - u[..., 1]))[..., None] * a1
+        y = y + (s * u[..., 1])[..., None] * a2
+        return safe_normalize(y), pdf_at(safe_normalize(y), dot(y, y)), 1.0
+
+    def pdf(l: Array) -> tuple[Array, float]:
+        denom = dot(n_light, l)
+        dist = jnp.where(
+            denom != 0, dot(n_light, c0) / jnp.where(denom != 0, denom, 1.0), -1.0
+        )
+        hit_point = dist[..., None] * l
+        edges = jnp.roll(c, -1, axis=-2) - c
+        side = dot(cross(edges, hit_point[..., None, :] - c), n_light[..., None, :])
+        hit = (dist > 0) & jnp.all(side >= 0, axis=-1)
+        return jnp.where(hit, pdf_at(l, dist * dist), 0.0), 1.0
+
+    return sample, pdf, -dot(c0, n_light) > 0
+
+
+def _disk_technique(c: Array, u_axis: Array, w_axis: Array) -> tuple[Any, Any, Array]:
+    # A uniform point of the ellipse c + x u + y w, (x, y) uniform in the unit
+    # disk (the concentric map; an affine map keeps uniformity), area pi |u x w|;
+    # p_a = |y|^2 / (A |n_L . l|).
+    normal = cross(u_axis, w_axis)
+    area = math.pi * jnp.sqrt(dot(normal, normal))
+    n_light = safe_normalize(normal)
+    g11, g12, g22 = dot(u_axis, u_axis), dot(u_axis, w_axis), dot(w_axis, w_axis)
+    gram = g11 * g22 - g12 * g12
+
+    def pdf_at(l: Array, d2: Array) -> Array:
+        cos_l = jnp.abs(dot(n_light, l))
+        return jnp.where(cos_l > 0, d2 / (area * jnp.where(cos_l > 0, cos_l, 1.0)), 0.0)
+
+    def sample(u: Array) -> tuple[Array, Array, float]:
+        dx, dy, _ = sampling._concentric_disk(u)
+        y = c + dx[..., None] * u_axis + dy[..., None] * w_axis
+        return safe_normalize(y), pdf_at(safe_normalize(y), dot(y, y)), 1.0
+
+    def pdf(l: Array) -> tuple[Array, float]:
+        denom = dot(n_light, l)
+        dist = jnp.where(
+            denom != 0, dot(n_light, c) / jnp.where(denom != 0, denom, 1.0), -1.0
+        )
+        q = dist[..., None] * l - c
+        # (alpha, beta) with q = alpha u + beta w, from the 2 x 2 Gram system.
+        qu, qw = dot(q, u_axis), dot(q, w_axis)
+        safe = jnp.where(gram > 0, gram, 1.0)
+        alpha = (g22 * qu - g12 * qw) / safe
+        beta = (g11 * qw - g12 * qu) / safe
+        hit = (dist > 0) & (alpha * alpha + beta * beta <= 1.0) & (gram > 0)
+        return jnp.where(hit, pdf_at(l, dist * dist), 0.0), 1.0
+
+    return sample, pdf, -dot(c, n_light) > 0
+
+
+def _sphere_technique(c: Array, radius: Array) -> tuple[Any, Any, Array]:
+    # A uniform direction of the cone to the sphere (half-angle sigma, sin sigma =
+    # r / |c|): cos theta = 1 - u0 (1 - cos sigma), phi = 2 pi u1, of density
+    # p_a = 1 / (2 pi (1 - cos sigma)) inside the cone; 1 - cos sigma is formed
+    # as sin^2 sigma / (1 + cos sigma), without cancellation.
+    d2 = dot(c, c)
+    s2 = jnp.minimum(radius * radius / jnp.where(d2 > 0, d2, 1.0), 1.0)
+    cos_max = jnp.sqrt(1.0 - s2)
+    one_minus = s2 / (1.0 + cos_max)
+    density = 1.0 / (2.0 * math.pi * jnp.where(one_minus > 0, one_minus, 1.0))
+    axis = safe_normalize(c)
+    t, b = sampling.orthonormal_basis(axis)
+
+    def sample(u: Array) -> tuple[Array, Array, float]:
+        one_minus_cos = u[..., 0] * one_minus
+        cos_t = 1.0 - one_minus_cos
+        sin_t = jnp.sqrt(jnp.maximum(one_minus_cos * (2.0 - one_minus_cos), 0.0))
+        phi = 2.0 * math.pi * u[..., 1]
+        l = (
+            (sin_t * jnp.cos(phi))[..., None] * t
+            + (sin_t * jnp.sin(phi))[..., None] * b
+            + cos_t[..., None] * axis
+        )
+        return l, jnp.broadcast_to(density, cos_t.shape), 1.0
+
+    def pdf(l: Array) -> tuple[Array, float]:
+        return jnp.where(dot(l, axis) >= cos_max, density, 0.0), 1.0
+
+    return sample, pdf, jnp.ones(d2.shape, bool)
+
+
+def _reference_frame(
+    light: Any, position: Any, n: Any, v: Any, pr: Any, f0: Any, f90: Any
+) -> tuple[Any, ...]:
+    """Broadcast inputs, the local view, alpha and ``local(world_vector)``.
+
+    ``local`` maps the light's world vectors to the shading frame with a sample
+    axis inserted after the batch axes (for the techniques above).
+    """
+    light, x, n, vw, pr, f0, dtype = _broadcast_inputs(light, position, n, v, pr, f0)
+    t, b, nn = _frame(n, vw)
+    v_loc = _local(vw, t, b, nn)
+    alpha = brdf.perceptual_roughness_to_alpha(pr)
+    f90 = jnp.broadcast_to(jnp.asarray(f90, dtype), f0.shape)
+
+    def local(y: Array) -> Array:
+        lead = (Ellipsis,) + (None,) * (y.ndim - t.ndim) + (slice(None),)
+        out = _local(y, t[lead], b[lead], nn[lead])
+        return jnp.expand_dims(out, t.ndim - 1)
+
+    return light, x, v_loc, alpha, f0, f90, local
+
+
+@functools.partial(jax.jit, static_argnames=("num_samples",))
+def _reference(
+    key: Array,
+    light: Any,
+    position: Any,
+    n: Any,
+    v: Any,
+    perceptual_roughness: Any,
+    f0: Any,
+    f90: Any,
+    num_samples: int,
+) -> ibl.ReferenceEstimate:
+    light, x, v_loc, alpha, f0, f90, local = _reference_frame(
+        light, position, n, v, perceptual_roughness, f0, f90
+    )
+    if isinstance(light, AreaLight):
+        sample, pdf_light, front = _polygon_technique(
+            local(light.corners - x[..., None, :])
+        )
+        emits = front[..., 0] | light.double_sided
+    elif isinstance(light, DiskLight):
+        c = local(light.centre - x)
+        sample, pdf_light, front = _disk_technique(
+            c, local(light.axis_u), local(light.axis_v)
+        )
+        emits = front[..., 0] | light.double_sided
+    else:
+        sample, pdf_light, _ = _sphere_technique(
+            local(light.centre - x), light.radius[..., None]
+        )
+        emits = jnp.ones(light.radius.shape, bool)
+
+    return _mis_estimate(
+        key,
+        v_loc,
+        alpha,
+        f0,
+        f90,
+        sample,
+        pdf_light,
+        light.radiance * emits[..., None],
+        num_samples,
+    )
+
+
+def _mis_estimate(
+    key: Array,
+    v_loc: Array,
+    alpha: Array,
+    f0: Array,
+    f90: Array,
+    sample: Any,
+    pdf_light: Any,
+    radiance: Array,
+    num_samples: int,
+) -> ibl.ReferenceEstimate:
+    """The balance-heuristic estimate of :func:`area_light_reference`.
+
+    ``sample(u) -> (l, p_a, w)`` and ``pdf_light(l) -> (p_a, w)`` are the light's
+    technique (``w``: a per-direction radiance factor, e.g. a texture, ``(...,
+    1)`` or ``(..., 3)``); ``radiance`` ``(*batch, 3)`` scales the result.
+    """
+    dtype = v_loc.dtype
+    u = jax.random.uniform(key, (num_samples, 4), dtype)
+    u = u[(None,) * (v_loc.ndim - 1)]  # samples go after the batch axes
+    v_e = v_loc[..., None, :]
+    a_e = alpha[..., None]
+
+    # Technique a: a point of the light. Technique b: reflection about a GGX
+    # visible normal, of density D_v(h) / (4 v.h).
+    l_a, p_a, w_a = sample(u[..., 0:2])
+    h_b = sampling.sample_ggx_vndf(u[..., 2:4], v_e, a_e, a_e)
+    l_b = sampling.reflect(v_e, h_b)
+
+    def pdf_brdf(l: Array) -> Array:
+        h = safe_normalize(v_e + l)
+        pdf_h = sampling.pdf_ggx_vndf(v_e, h, a_e, a_e)
+        return sampling.reflect_pdf(pdf_h, dot(v_e, h))
+
+    def lobe(l: Array) -> Array:
+        h = safe_normalize(v_e + l)
+        f = brdf.specular_lobe(
+            v_e[..., 2],
+            l[..., 2],
+            h[..., 2],
+            dot(l, h),
+            f0[..., None, :],
+            a_e,
+            f90=f90[..., None, :],
+            sin2_theta_h=h[..., 0] ** 2 + h[..., 1] ** 2,
+        )
+        return f * jnp.maximum(l[..., 2], 0.0)[..., None]
+
+    den_a = p_a + pdf_brdf(l_a)
+    term_a = lobe(l_a) * w_a / jnp.where(den_a > 0, den_a, 1.0)[..., None]
+    p_a_b, w_b = pdf_light(l_b)
+    den_b = p_a_b + pdf_brdf(l_b)
+    ok_b = (p_a_b > 0) & (den_b > 0)
+    term_b = jnp.where(
+        ok_b[..., None], lobe(l_b) * w_b / jnp.where(ok_b, den_b, 1.0)[..., None], 0.0
+    )
+    sample_rgb = (term_a + term_b) * radiance[..., None, :]
+    mean = jnp.mean(sample_rgb, axis=-2)
+    std = jnp.std(sample_rgb, axis=-2, ddof=1)
+    return ibl.ReferenceEstimate(
+        radiance=mean, standard_error=std / math.sqrt(num_samples)
+    )
