@@ -51,7 +51,6 @@ KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
     ("jaxpbr.ltc._table", "jaxpbr.io._atomic_write"),
     ("jaxpbr.ltc._reference", "jaxpbr.sampling._concentric_disk"),
     ("jaxpbr.raster.deferred", "jaxpbr.brdf._model._dielectric_f0_f90"),
-    ("jaxpbr.raster.deferred", "jaxpbr.ltc._LIGHT_TRAILING"),
     ("jaxpbr.raster.rasterizer", "jaxpbr.raster.clip._clip_indexed"),
 }
 

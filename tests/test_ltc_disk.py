@@ -12,6 +12,7 @@ disk sampler (uniform in area).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -95,6 +96,25 @@ def _crosses_horizon(
     t = np.linspace(0.0, 2.0 * math.pi, 721)
     pts = c + np.cos(t)[:, None] * u + np.sin(t)[:, None] * w
     return bool(np.min(m[2] * pts[:, 0] + m[3] * pts[:, 2]) < 0)
+
+
+def test_light_field_ranks_name_every_field_and_its_rank() -> None:
+    # Each light built with one batch axis of 2: every field, in the dataclass's
+    # order, is (2, *trailing) with as many trailing axes as the table says.
+    c, e, r = jnp.zeros((2, 3)), jnp.eye(3)[:2], jnp.ones((2, 3))
+    lights = [
+        ltc.quad_light(c, e, e[::-1], r),
+        ltc.disk_light(c, e, jnp.ones(2), r),
+        ltc.sphere_light(c, jnp.ones(2), r),
+    ]
+    assert set(ltc.LIGHT_FIELD_RANKS) == set(ltc.LIGHT_TYPES)
+    for light in lights:
+        ranks = ltc.LIGHT_FIELD_RANKS[type(light)]
+        fields = [f.name for f in dataclasses.fields(light)]
+        assert list(ranks) == fields
+        for name, rank in ranks.items():
+            shape = jnp.shape(getattr(light, name))
+            assert len(shape) == rank + 1 and shape[0] == 2, (name, shape)
 
 
 def test_ellipse_integral_against_area_quadrature(x64: None) -> None:

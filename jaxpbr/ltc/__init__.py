@@ -32,8 +32,8 @@ order; every public name is re-exported here):
   :func:`save_ltc`, :func:`load_ltc`, :func:`shipped_table`, :func:`lookup_ltc`;
 * ``_fit``: :func:`fit_ltc_table`, :func:`fit_ltc_cells`, :data:`LOSSES`,
   :func:`fit_summary` (the loss, why it is not the paper's, the fitting order);
-* ``_lights``: :class:`AreaLight`, :class:`DiskLight`, :class:`SphereLight` and
-  their constructors;
+* ``_lights``: :class:`AreaLight`, :class:`DiskLight`, :class:`SphereLight`,
+  their constructors and :data:`LIGHT_FIELD_RANKS`;
 * ``_shading``: :func:`shade_area_light` and its shape correction;
 * ``_reference``: :func:`area_light_reference`, the Monte Carlo ground truth;
 * ``_texture``: textured quads (:func:`prefilter_light_texture`,
@@ -76,9 +76,8 @@ from jaxpbr.ltc._fit import (
 )
 
 # isort: split
-# Used by jaxpbr.raster.deferred (to be given a public name).
-from jaxpbr.ltc._lights import _LIGHT_TRAILING as _LIGHT_TRAILING
 from jaxpbr.ltc._lights import (
+    LIGHT_FIELD_RANKS,
     LIGHT_TYPES,
     AreaLight,
     DiskLight,
@@ -109,6 +108,7 @@ from jaxpbr.ltc._texture import (
 __all__ = [
     "DEFAULT_LOSS",
     "DEFAULT_SIZE",
+    "LIGHT_FIELD_RANKS",
     "LIGHT_TYPES",
     "LOSSES",
     "AreaLight",

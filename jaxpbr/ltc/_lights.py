@@ -7,7 +7,8 @@ the side its corners turn counter-clockwise around (the orientation of
 integrated by :func:`jaxpbr.ltc.ellipse_integral`. A :class:`SphereLight`
 subtends a circular cone, the same directions as the disk where the cone touches
 it, so a sphere *is* that disk (no approximation beyond the disk's).
-:data:`LIGHT_TYPES` lists the three types.
+:data:`LIGHT_TYPES` lists the three types and :data:`LIGHT_FIELD_RANKS` the rank of
+each of their fields without its batch axes.
 """
 
 from __future__ import annotations
@@ -280,8 +281,9 @@ def _local(x: Array, t: Array, b: Array, n: Array) -> Array:
     return jnp.stack([dot(x, t), dot(x, b), dot(x, n)], axis=-1)
 
 
-# Trailing (non-batch) rank of each field of each light type.
-_LIGHT_TRAILING: dict[type, dict[str, int]] = {
+#: The rank of each field of each light type without its batch axes, in the order
+#: of the fields (e.g. an :class:`AreaLight`'s ``corners`` are ``(..., n, 3)``: 2).
+LIGHT_FIELD_RANKS: dict[type, dict[str, int]] = {
     AreaLight: {"corners": 2, "radiance": 1, "double_sided": 0},
     DiskLight: {
         "centre": 1,
@@ -299,7 +301,7 @@ def _broadcast_inputs(
 ) -> tuple[Any, Array, Array, Array, Array, Array, Any]:
     """Everything broadcast to one batch shape and one floating dtype."""
     arrays = [jnp.asarray(a) for a in (position, n, v, pr, f0)]
-    trailing = _LIGHT_TRAILING[type(light)]
+    trailing = LIGHT_FIELD_RANKS[type(light)]
     fields = {k: jnp.asarray(getattr(light, k)) for k in trailing}
     floats = [a for k, a in fields.items() if k != "double_sided"]
     dtype = jnp.result_type(*arrays, *floats, jnp.float32)

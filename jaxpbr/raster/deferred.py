@@ -539,7 +539,7 @@ def _area_light_groups(area_lights: Any) -> list[Any]:
                 f"{type(group).__name__}"
             )
         # The first field and its rank without the batch axis (corners: 2).
-        field, rank = next(iter(ltc._LIGHT_TRAILING[type(group)].items()))
+        field, rank = next(iter(ltc.LIGHT_FIELD_RANKS[type(group)].items()))
         shape = jnp.shape(getattr(group, field))
         if len(shape) != rank + 1:
             raise ValueError(
