@@ -13,6 +13,7 @@ division or a square root of zero.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import jax
@@ -135,6 +136,34 @@ def orthonormal_basis(
     t = jnp.stack([1.0 + sign * nx * nx * a, sign * b, -sign * nx], axis=-1)
     bt = jnp.stack([b, sign + ny * ny * a, -ny], axis=-1)
     return t, bt
+
+
+def concentric_disk(
+    u: Float[Array, "*batch 2"],
+) -> tuple[Float[Array, "*batch"], Float[Array, "*batch"], Float[Array, "*batch"]]:
+    """Shirley-Chiu concentric map of ``u`` to the unit disk: ``(x, y, radius)``.
+
+    Area preserving (a uniform ``u`` on the unit square gives a uniform point on the
+    disk) and continuous; used by the cosine-hemisphere sampler and by samplers of
+    disk lights.
+
+    References:
+        Shirley, Chiu. "A Low Distortion Map Between Disk and Square". Journal of
+        Graphics Tools 2(3), 1997. https://doi.org/10.1080/10867651.1997.10487479
+    """
+    a = 2.0 * u[..., 0] - 1.0
+    b = 2.0 * u[..., 1] - 1.0
+    # Wedges |a| > |b| (left/right) and |a| <= |b| (top/bottom). Each ratio is
+    # only used where its denominator is the larger coordinate; safe_div keeps the
+    # other branch (and the centre a = b = 0) finite for value and gradient.
+    horizontal = jnp.abs(a) > jnp.abs(b)
+    r = jnp.where(horizontal, a, b)
+    phi = jnp.where(
+        horizontal,
+        (0.25 * math.pi) * safe_div(b, a),
+        (0.5 * math.pi) - (0.25 * math.pi) * safe_div(a, b),
+    )
+    return r * jnp.cos(phi), r * jnp.sin(phi), jnp.abs(r)
 
 
 def inverse_4x4(m: Float[ArrayLike, "*batch 4 4"]) -> Float[Array, "*batch 4 4"]:

@@ -792,25 +792,6 @@ def pdf_uniform_hemisphere(
     )
 
 
-def _concentric_disk(
-    u: Float[Array, "*batch 2"],
-) -> tuple[Float[Array, "*batch"], Float[Array, "*batch"], Float[Array, "*batch"]]:
-    """Shirley-Chiu concentric map of ``u`` to the unit disk: ``(x, y, radius)``."""
-    a = 2.0 * u[..., 0] - 1.0
-    b = 2.0 * u[..., 1] - 1.0
-    # Wedges |a| > |b| (left/right) and |a| <= |b| (top/bottom). Each ratio is
-    # only used where its denominator is the larger coordinate; safe_div keeps the
-    # other branch (and the centre a = b = 0) finite for value and gradient.
-    horizontal = jnp.abs(a) > jnp.abs(b)
-    r = jnp.where(horizontal, a, b)
-    phi = jnp.where(
-        horizontal,
-        (0.25 * math.pi) * _math.safe_div(b, a),
-        (0.5 * math.pi) - (0.25 * math.pi) * _math.safe_div(a, b),
-    )
-    return r * jnp.cos(phi), r * jnp.sin(phi), jnp.abs(r)
-
-
 @jax.jit
 def sample_cosine_hemisphere(
     u: Float[ArrayLike, "*batch 2"],
@@ -859,7 +840,7 @@ def sample_cosine_hemisphere(
     # dA = cos theta d omega, hence p(omega) = p(x, y) dA / d omega
     # = cos theta / pi.
     u = jnp.asarray(u)
-    x, y, r = _concentric_disk(u)
+    x, y, r = _math.concentric_disk(u)
     # 1 - r^2 as (1 - r)(1 + r): exact for r = 1 and accurate near the horizon.
     z = _math.safe_sqrt((1.0 - r) * (1.0 + r))
     return jnp.stack([x, y, z], axis=-1)

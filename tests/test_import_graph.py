@@ -30,7 +30,7 @@ KNOWN_LONG: dict[str, int] = {
     "jaxpbr/envmap.py": 1714,
     "jaxpbr/gltf.py": 2046,
     "jaxpbr/ibl.py": 2854,
-    "jaxpbr/sampling.py": 1611,
+    "jaxpbr/sampling.py": 1592,
 }
 
 KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
@@ -49,7 +49,6 @@ KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
     ("jaxpbr.ibl", "jaxpbr.brdf._terms._charlie_lambda"),
     ("jaxpbr.ibl", "jaxpbr.io._atomic_write"),
     ("jaxpbr.ltc._table", "jaxpbr.io._atomic_write"),
-    ("jaxpbr.ltc._reference", "jaxpbr.sampling._concentric_disk"),
     ("jaxpbr.raster.deferred", "jaxpbr.brdf._model._dielectric_f0_f90"),
     ("jaxpbr.raster.rasterizer", "jaxpbr.raster.clip._clip_indexed"),
 }

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from jaxpbr import brdf, ibl, sampling
-from jaxpbr._math import cross, dot, safe_normalize
+from jaxpbr._math import concentric_disk, cross, dot, safe_normalize
 from jaxpbr.ltc._lights import (
     AreaLight,
     DiskLight,
@@ -179,7 +179,7 @@ def _disk_technique(c: Array, u_axis: Array, w_axis: Array) -> tuple[Any, Any, A
         return jnp.where(cos_l > 0, d2 / (area * jnp.where(cos_l > 0, cos_l, 1.0)), 0.0)
 
     def sample(u: Array) -> tuple[Array, Array, float]:
-        dx, dy, _ = sampling._concentric_disk(u)
+        dx, dy, _ = concentric_disk(u)
         y = c + dx[..., None] * u_axis + dy[..., None] * w_axis
         return safe_normalize(y), pdf_at(safe_normalize(y), dot(y, y)), 1.0
 
