@@ -1,4 +1,4 @@
-"""Image files: the one module that reads and writes them.
+"""Image files and LTC tables: the one module that reads and writes them.
 
 Conventions, for every format:
 
@@ -51,6 +51,11 @@ Errors: a missing file raises ``FileNotFoundError``; an unsupported extension, a
 truncated or corrupt file, a wrong channel count, non-finite values and invalid
 arguments raise ``ValueError`` naming the path or argument.
 
+LTC tables (``.npz``; :func:`write_ltc_table`, :func:`read_ltc_table`) hold the
+arrays of a :class:`jaxpbr.ltc.LTCTable` under their field names, beside its
+parameters and a free-form report, each as JSON; :func:`jaxpbr.ltc.save_ltc` and
+:func:`jaxpbr.ltc.load_ltc` build the table type on them.
+
 Writes are atomic: the data goes to a temporary file in the destination folder,
 which replaces the destination only once it is complete, so a failed or
 interrupted run never leaves a truncated file or clobbers what was there.
@@ -60,18 +65,27 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import re
 import stat
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-from jaxtyping import ArrayLike, Float, Float32
+from jaxtyping import ArrayLike, Float, Float32, Shaped
 
-__all__ = ["read_cube_lut", "read_image", "write_exr", "write_hdr", "write_png"]
+__all__ = [
+    "read_cube_lut",
+    "read_image",
+    "read_ltc_table",
+    "write_exr",
+    "write_hdr",
+    "write_ltc_table",
+    "write_png",
+]
 
 _PNG_CHANNELS = (1, 3, 4)
 _PNG_BIT_DEPTHS = (8, 16)
@@ -682,3 +696,80 @@ def read_cube_lut(
     if y.shape != (size, 3) or not np.isfinite(y).all():
         raise ValueError(f"{file}: the LUT's grey axis is not finite RGB")
     return x.astype(np.float32), y.astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------
+# LTC tables (.npz)
+
+# The entries of an LTC table file beside its arrays.
+_LTC_META = ("parameters", "report")
+
+
+def write_ltc_table(
+    path: str | os.PathLike[str],
+    arrays: Mapping[str, Shaped[ArrayLike, "*shape"]],
+    parameters: Mapping[str, Any],
+    *,
+    report: Mapping[str, Any] | None = None,
+) -> Path:
+    """Writes the arrays and parameters of an LTC table to a ``.npz`` file, atomically.
+
+    Each array is stored under its name (compressed), ``parameters`` as JSON under
+    ``"parameters"`` and ``report`` (free-form notes, e.g. the fitting time; never
+    checked) as JSON under ``"report"``. :func:`jaxpbr.ltc.save_ltc` writes an
+    :class:`jaxpbr.ltc.LTCTable` with it.
+
+    Args:
+        path: Destination; parent folders are created.
+        arrays: The table's arrays by field name (``"minv"`` among them).
+        parameters: JSON-serialisable parameters the data depends on.
+        report: JSON-serialisable notes stored beside the data.
+
+    Returns:
+        The path written.
+
+    Examples:
+        >>> import tempfile
+        >>> path = write_ltc_table(tempfile.mkdtemp() + "/t.npz",
+        ...                        {"minv": np.zeros((2, 2, 4))}, {"size": 2})
+        >>> arrays, parameters = read_ltc_table(path)
+        >>> arrays["minv"].shape, parameters
+        ((2, 2, 4), {'size': 2})
+    """
+    out = Path(path)
+    data: dict[str, Any] = {name: np.asarray(a) for name, a in arrays.items()}
+    data["parameters"] = np.array(json.dumps(parameters, sort_keys=True))
+    data["report"] = np.array(json.dumps(report or {}, sort_keys=True))
+    _atomic_write(out, lambda f: np.savez_compressed(f, **data))
+    return out
+
+
+def read_ltc_table(
+    path: str | os.PathLike[str],
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Reads the arrays and parameters of a file written by :func:`write_ltc_table`.
+
+    :func:`jaxpbr.ltc.load_ltc` checks the parameters and builds the table.
+
+    Args:
+        path: A ``.npz`` file.
+
+    Returns:
+        The arrays (NumPy) by name, and the parameters.
+
+    Raises:
+        ValueError: If the file has no parameters or no ``"minv"`` array.
+
+    Examples:
+        >>> import tempfile
+        >>> path = write_ltc_table(tempfile.mkdtemp() + "/t.npz",
+        ...                        {"minv": np.ones((2, 2, 4))}, {"size": 2})
+        >>> float(read_ltc_table(path)[0]["minv"].sum())
+        16.0
+    """
+    with np.load(Path(path), allow_pickle=False) as data:
+        if "parameters" not in data or "minv" not in data:
+            raise ValueError(f"{path} is not a table written by save_ltc")
+        parameters = json.loads(str(data["parameters"]))
+        arrays = {name: data[name] for name in data.files if name not in _LTC_META}
+    return arrays, parameters

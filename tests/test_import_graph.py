@@ -48,7 +48,6 @@ KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
     ("jaxpbr.ibl", "jaxpbr.brdf._terms._MIN_SHEEN_ALPHA"),
     ("jaxpbr.ibl", "jaxpbr.brdf._terms._charlie_lambda"),
     ("jaxpbr.ibl", "jaxpbr.io._atomic_write"),
-    ("jaxpbr.ltc._table", "jaxpbr.io._atomic_write"),
     ("jaxpbr.raster.deferred", "jaxpbr.brdf._model._dielectric_f0_f90"),
     ("jaxpbr.raster.rasterizer", "jaxpbr.raster.clip._clip_indexed"),
 }

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -155,7 +154,7 @@ def save_ltc(
     :attr:`LTCTable.parameters` as JSON under ``"parameters"`` (checked by
     :func:`load_ltc`), and an optional free-form ``report`` (e.g. the fitting
     time; never checked) as JSON under ``"report"``; a temporary file beside
-    ``path`` replaces it only once complete.
+    ``path`` replaces it only once complete (:func:`jaxpbr.io.write_ltc_table`).
 
     Args:
         table: From :func:`fit_ltc_table`.
@@ -171,12 +170,8 @@ def save_ltc(
         >>> load_ltc(path, size=64).size
         64
     """
-    out = Path(path)
-    arrays: dict[str, Any] = {n: np.asarray(getattr(table, n)) for n in _LTC_DATA}
-    arrays["parameters"] = np.array(json.dumps(table.parameters, sort_keys=True))
-    arrays["report"] = np.array(json.dumps(report or {}, sort_keys=True))
-    io._atomic_write(out, lambda f: np.savez_compressed(f, **arrays))
-    return out
+    arrays = {n: getattr(table, n) for n in _LTC_DATA}
+    return io.write_ltc_table(path, arrays, table.parameters, report=report)
 
 
 def load_ltc(
@@ -223,11 +218,7 @@ def load_ltc(
         "max_iterations": max_iterations,
         "dtype": None if dtype is None else np.dtype(dtype).name,
     }
-    with np.load(Path(path), allow_pickle=False) as data:
-        if "parameters" not in data or "minv" not in data:
-            raise ValueError(f"{path} is not a table written by save_ltc")
-        stored = json.loads(str(data["parameters"]))
-        arrays = {name: data[name] for name in _LTC_DATA}
+    arrays, stored = io.read_ltc_table(path)
     stale = [
         f"  {key}: expected {value!r}, stored {stored.get(key)!r}"
         for key, value in expected.items()
