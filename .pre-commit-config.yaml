@@ -9,13 +9,13 @@ repos:
         entry: .venv/bin/ruff check --force-exclude
         language: system
         types_or: [python, jupyter]
-        files: ^(jaxpbr|tests|benchmarks|notebooks)/
+        files: ^(jaxpbr|tests|benchmarks|notebooks|scripts)/
       - id: ruff-format
         name: ruff format --check
         entry: .venv/bin/ruff format --check --force-exclude
         language: system
         types_or: [python, jupyter]
-        files: ^(jaxpbr|tests|benchmarks|notebooks)/
+        files: ^(jaxpbr|tests|benchmarks|notebooks|scripts)/
       - id: mypy
         name: mypy (jaxpbr)
         entry: .venv/bin/mypy
