@@ -12,6 +12,7 @@ disk sampler (uniform in area).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -23,6 +24,7 @@ from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
 
 from jaxpbr import ltc, sampling
+from jaxpbr.ltc import _lights
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 1.0])
 
@@ -94,6 +96,25 @@ def _crosses_horizon(
     t = np.linspace(0.0, 2.0 * math.pi, 721)
     pts = c + np.cos(t)[:, None] * u + np.sin(t)[:, None] * w
     return bool(np.min(m[2] * pts[:, 0] + m[3] * pts[:, 2]) < 0)
+
+
+def test_light_field_ranks_name_every_field_and_its_rank() -> None:
+    # Each light built with one batch axis of 2: every field, in the dataclass's
+    # order, is (2, *trailing) with as many trailing axes as the table says.
+    c, e, r = jnp.zeros((2, 3)), jnp.eye(3)[:2], jnp.ones((2, 3))
+    lights = [
+        ltc.quad_light(c, e, e[::-1], r),
+        ltc.disk_light(c, e, jnp.ones(2), r),
+        ltc.sphere_light(c, jnp.ones(2), r),
+    ]
+    assert set(ltc.LIGHT_FIELD_RANKS) == set(ltc.LIGHT_TYPES)
+    for light in lights:
+        ranks = ltc.LIGHT_FIELD_RANKS[type(light)]
+        fields = [f.name for f in dataclasses.fields(light)]
+        assert list(ranks) == fields
+        for name, rank in ranks.items():
+            shape = jnp.shape(getattr(light, name))
+            assert len(shape) == rank + 1 and shape[0] == 2, (name, shape)
 
 
 def test_ellipse_integral_against_area_quadrature(x64: None) -> None:
@@ -189,7 +210,7 @@ def test_sphere_under_a_cosine_is_snyders_cap(x64: None) -> None:
     d = np.array([[math.cos(e), 0.3, math.sin(e)] for e, _ in cases])
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     radius = np.array([r for _, r in cases])
-    disk = jax.jit(ltc._sphere_as_disk)(jnp.asarray(1.5 * d), jnp.asarray(radius))
+    disk = jax.jit(_lights._sphere_as_disk)(jnp.asarray(1.5 * d), jnp.asarray(radius))
     got = np.asarray(_INTEGRAL(IDENTITY, *disk, double_sided=True))
     above, across = [], []
     for g, dz, r in zip(got, d[:, 2], radius, strict=True):
@@ -246,7 +267,7 @@ def test_sphere_reference_equals_its_disk_of_tangency() -> None:
     # _sphere_as_disk and of both samplers.
     _, sphere, args = _round_lights(12, 1)
     # The shading points are at the origin: relative and world positions agree.
-    centre, u, w = ltc._sphere_as_disk(sphere.centre - args[0], sphere.radius)
+    centre, u, w = _lights._sphere_as_disk(sphere.centre - args[0], sphere.radius)
     disk = ltc.DiskLight(centre, u, w, sphere.radiance, jnp.ones(12, bool))
     a = ltc.area_light_reference(jax.random.key(1), sphere, *args, num_samples=8192)
     b = ltc.area_light_reference(jax.random.key(2), disk, *args, num_samples=8192)

@@ -183,7 +183,7 @@ def build_scene_gbuffer(
 
     For the pixel's material (factors :math:`f`, textures sampled with their
     sampler, texture coordinate set and KHR_texture_transform by
-    :func:`jaxpbr.texture.texture` with trilinear mip selection from the
+    :func:`jaxpbr.raster.texture.texture` with trilinear mip selection from the
     interpolated UV derivatives; colour textures are linear, decoded at load):
 
     .. math::
@@ -196,7 +196,7 @@ def build_scene_gbuffer(
 
     as glTF 2.0 section 3.9 defines them; ``alpha`` is the base colour's and
     vertex colour's alpha product (1 for ``OPAQUE``). The shading normal is
-    :func:`jaxpbr.texture.apply_normal_map` of the normal texture over the
+    :func:`jaxpbr.raster.texture.apply_normal_map` of the normal texture over the
     interpolated normal and tangent. A double-sided material seen from the back
     has its normal, geometric normal and tangent frame flipped (the glTF sample
     viewer's convention: :math:`n, t, b \to -n, -t, -b`). The extension
@@ -210,7 +210,7 @@ def build_scene_gbuffer(
     direction texture.
 
     Gradient contract: that of :func:`build_gbuffer` for the vertex attributes
-    and of :func:`jaxpbr.texture.texture` for the textured parameters (w.r.t.
+    and of :func:`jaxpbr.raster.texture.texture` for the textured parameters (w.r.t.
     ``scene.images`` texels and, through the texture coordinates, the
     barycentrics); material factors get gradients where their material is
     visible; ``material_id``, ``front_facing`` and the masks are discrete.
