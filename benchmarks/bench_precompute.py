@@ -49,7 +49,7 @@ def _hammersley(n: int) -> np.ndarray:
 
 
 def _numpy_dfg(size: int, num_samples: int, rows: int) -> tuple[np.ndarray, ...]:
-    # Same estimator as jaxpbr.ibl._ggx_dfg (see the derivation there), float32.
+    # Same estimator as jaxpbr.ibl._tables._ggx_dfg (see the derivation there), float32.
     f32 = np.float32
     pts = _hammersley(num_samples)
     u0 = pts[:, 0]

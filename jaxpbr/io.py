@@ -1,4 +1,4 @@
-"""Image files: the one module that reads and writes them.
+"""Image and table files: the one module that reads and writes them.
 
 Conventions, for every format:
 
@@ -47,6 +47,12 @@ grey axis for fitting tone curves (:func:`jaxpbr.fit.fit_tone_curve`).
 These libraries are imported inside the functions that use them, so importing
 :mod:`jaxpbr` does not import them.
 
+DFG tables (:class:`jaxpbr.ibl.DFGTable`) are stored as ``.npz`` files
+(:func:`save_dfg`, :func:`load_dfg`: the arrays under their field names, the table's
+parameters as JSON beside them, checked when read) or as the RGB textures engines
+load (:func:`export_dfg_image`, :func:`import_dfg_image`, the parameters in a JSON
+file beside the image).
+
 Errors: a missing file raises ``FileNotFoundError``; an unsupported extension, a
 truncated or corrupt file, a wrong channel count, non-finite values and invalid
 arguments raise ``ValueError`` naming the path or argument.
@@ -60,6 +66,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import re
 import stat
@@ -68,10 +75,32 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import jax
+import jax.numpy as jnp
 import numpy as np
-from jaxtyping import ArrayLike, Float, Float32
+from jaxtyping import ArrayLike, DTypeLike, Float, Float32
 
-__all__ = ["read_cube_lut", "read_image", "write_exr", "write_hdr", "write_png"]
+from jaxpbr.brdf._dfg import (
+    _FORMAT_VERSION,
+    _TABLE_DATA,
+    _TABLE_META,
+    DFGTable,
+    _e_avg_weights,
+    _unflatten_table,
+)
+
+__all__ = [
+    "DFG_IMAGE_LAYOUTS",
+    "export_dfg_image",
+    "import_dfg_image",
+    "load_dfg",
+    "read_cube_lut",
+    "read_image",
+    "save_dfg",
+    "write_exr",
+    "write_hdr",
+    "write_png",
+]
 
 _PNG_CHANNELS = (1, 3, 4)
 _PNG_BIT_DEPTHS = (8, 16)
@@ -682,3 +711,280 @@ def read_cube_lut(
     if y.shape != (size, 3) or not np.isfinite(y).all():
         raise ValueError(f"{file}: the LUT's grey axis is not finite RGB")
     return x.astype(np.float32), y.astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------
+# DFG tables (jaxpbr.ibl.dfg_lut): .npz files, and the RGB textures engines load
+
+
+def save_dfg(table: DFGTable, path: str | os.PathLike[str]) -> Path:
+    """Writes a table and its parameters to a ``.npz`` file, atomically.
+
+    The arrays are stored under their field names and :attr:`DFGTable.parameters`
+    as JSON under ``"parameters"``. The data goes to a temporary file in the
+    destination folder, which replaces ``path`` (``os.replace``) only once it is
+    complete: an interrupted run never leaves a truncated table behind.
+
+    Args:
+        table: From :func:`dfg_lut`.
+        path: Destination; parent folders are created.
+
+    Returns:
+        The path written.
+
+    Examples:
+        >>> import tempfile
+        >>> from jaxpbr.ibl import dfg_lut
+        >>> table = dfg_lut(size=4, num_samples=16)
+        >>> path = save_dfg(table, tempfile.mkdtemp() + "/dfg.npz")
+        >>> load_dfg(path, size=4).num_samples
+        16
+    """
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, Any] = {
+        name: np.asarray(getattr(table, name))
+        for name in _TABLE_DATA
+        if getattr(table, name) is not None
+    }
+    arrays["parameters"] = np.array(json.dumps(table.parameters, sort_keys=True))
+    _atomic_write(out, lambda f: np.savez(f, **arrays))
+    return out
+
+
+def load_dfg(
+    path: str | os.PathLike[str],
+    *,
+    size: int | None = None,
+    num_samples: int | None = None,
+    visibility: str | None = None,
+    sampling: str | None = None,
+    sequence: str | None = None,
+    n_dot_v_axis: str | None = None,
+    sheen: bool | None = None,
+    dtype: DTypeLike | None = None,
+) -> DFGTable:
+    """Reads a table written by :func:`save_dfg`, checking its parameters.
+
+    Every option that is not ``None`` is an *expected* parameter: a file built
+    with a different value (or an older file layout) is stale and **raises**
+    ``ValueError``; it is never silently reused. :func:`cached_dfg_lut` is the
+    variant that recomputes instead.
+
+    Args:
+        path: A ``.npz`` file from :func:`save_dfg`.
+        size: Expected texels per axis.
+        num_samples: Expected points per texel.
+        visibility: Expected visibility (key of :data:`DFG_VISIBILITY`).
+        sampling: Expected texel placement.
+        sequence: Expected point set.
+        n_dot_v_axis: Expected column coordinate.
+        sheen: Whether a sheen channel is expected.
+        dtype: Expected dtype.
+
+    Returns:
+        The table, with its arrays as JAX arrays.
+
+    Raises:
+        ValueError: If the file is stale (the message lists each mismatch) or not
+            a table file.
+
+    Examples:
+        >>> import tempfile
+        >>> from jaxpbr.ibl import dfg_lut
+        >>> table = dfg_lut(size=4, num_samples=16)
+        >>> path = save_dfg(table, tempfile.mkdtemp() + "/t.npz")
+        >>> try:
+        ...     load_dfg(path, num_samples=1024)
+        ... except ValueError as error:
+        ...     print(str(error).splitlines()[1])
+          num_samples: expected 1024, stored 16
+    """
+    with np.load(Path(path), allow_pickle=False) as data:
+        if "parameters" not in data:
+            raise ValueError(f"{path} is not a table written by save_dfg")
+        stored = json.loads(str(data["parameters"]))
+        arrays = {name: data[name] for name in _TABLE_DATA if name in data}
+    _check_parameters(
+        path,
+        stored,
+        size=size,
+        num_samples=num_samples,
+        visibility=visibility,
+        sampling=sampling,
+        sequence=sequence,
+        n_dot_v_axis=n_dot_v_axis,
+        sheen=sheen,
+        dtype=None if dtype is None else np.dtype(dtype).name,
+    )
+    # device_put, not jnp.asarray, which would run (and first compile) a program
+    # per shape outside a trace.
+    children = [
+        None if arrays.get(name) is None else jax.device_put(arrays[name])
+        for name in _TABLE_DATA
+    ]
+    return _unflatten_table(tuple(stored[name] for name in _TABLE_META), children)
+
+
+def _check_parameters(
+    path: str | os.PathLike[str], stored: dict[str, Any], **expected: Any
+) -> None:
+    # The stale-file check of load_dfg and import_dfg_image: every expected value
+    # that is not None must equal the stored one, and the format version always.
+    expected = {"format": _FORMAT_VERSION, **expected}
+    stale = [
+        f"  {key}: expected {value!r}, stored {stored.get(key)!r}"
+        for key, value in expected.items()
+        if value is not None and stored.get(key) != value
+    ]
+    if stale:
+        raise ValueError(f"stale table {path}:\n" + "\n".join(stale))
+
+
+#: Channel layouts of :func:`export_dfg_image` (R, G, B): ``"filament"`` is
+#: Filament's DFG texture (``dfg.x = bias``, ``dfg.y = scale + bias``, ``dfg.z =``
+#: sheen albedo); ``"karis"`` is Unreal's split-sum texture (scale, bias, 0).
+DFG_IMAGE_LAYOUTS: dict[str, tuple[str, str, str]] = {
+    "filament": ("bias", "albedo", "sheen"),
+    "karis": ("scale", "bias", "zero"),
+}
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".json")
+
+
+def export_dfg_image(
+    table: DFGTable,
+    path: str | os.PathLike[str],
+    *,
+    layout: str = "filament",
+    bit_depth: int = 16,
+    pixel_type: str = "half",
+) -> Path:
+    """Writes a table as the RGB texture engines load, with its parameters beside it.
+
+    ``.png`` files are written by :func:`jaxpbr.io.write_png` with ``bit_depth``
+    (16 by default: steps of 1.5e-5), ``.exr`` files by :func:`jaxpbr.io.write_exr`
+    with ``pixel_type``. Row ``j`` of the image (row 0 at the top) is roughness
+    texel ``j`` and column ``i`` is ``n.v`` texel ``i``, as in :class:`DFGTable`
+    (a texture read with ``v = perceptual roughness`` from the first row). The
+    parameters, the layout and the encoding go to ``path + ".json"``; both files
+    are written atomically (the JSON last).
+
+    Args:
+        table: From :func:`dfg_lut`.
+        path: Destination, ``.png`` or ``.exr``.
+        layout: Key of :data:`DFG_IMAGE_LAYOUTS`.
+        bit_depth: PNG bits per channel, 8 or 16.
+        pixel_type: EXR pixel type, ``"half"`` or ``"float"``.
+
+    Returns:
+        The image path.
+
+    Raises:
+        ValueError: For an unknown layout or extension.
+
+    Examples:
+        >>> import tempfile
+        >>> from jaxpbr.ibl import dfg_lut
+        >>> table = dfg_lut(size=4, num_samples=16)
+        >>> path = export_dfg_image(table, tempfile.mkdtemp() + "/dfg.png")
+        >>> back = import_dfg_image(path, size=4)
+        >>> import jax.numpy as jnp
+        >>> bool(jnp.abs(back.bias - table.bias).max() < 1e-4)
+        True
+    """
+    if layout not in DFG_IMAGE_LAYOUTS:
+        raise ValueError(
+            f"unknown layout {layout!r}; valid names: {', '.join(DFG_IMAGE_LAYOUTS)}"
+        )
+    out = Path(path)
+    suffix = out.suffix.lower()
+    if suffix not in (".png", ".exr"):
+        raise ValueError(f"the image must be .png or .exr, got {out.name!r}")
+    planes = {
+        "scale": np.asarray(table.scale, np.float64),
+        "bias": np.asarray(table.bias, np.float64),
+        "albedo": np.asarray(table.scale + table.bias, np.float64),
+        "zero": np.zeros((table.size, table.size)),
+        "sheen": np.zeros((table.size, table.size))
+        if table.sheen is None
+        else np.asarray(table.sheen, np.float64),
+    }
+    image = np.stack([planes[name] for name in DFG_IMAGE_LAYOUTS[layout]], axis=-1)
+    if suffix == ".png":
+        write_png(out, np.clip(image, 0.0, 1.0), bit_depth=bit_depth)
+        encoding = f"png{bit_depth}"
+    else:
+        write_exr(out, image, pixel_type=pixel_type)
+        encoding = f"exr-{pixel_type}"
+    meta = {**table.parameters, "layout": layout, "encoding": encoding}
+    text = json.dumps(meta, sort_keys=True).encode()
+    _atomic_write(_sidecar(out), lambda f: f.write(text))
+    return out
+
+
+def import_dfg_image(
+    path: str | os.PathLike[str],
+    *,
+    size: int | None = None,
+    num_samples: int | None = None,
+    visibility: str | None = None,
+    sampling: str | None = None,
+    sequence: str | None = None,
+    n_dot_v_axis: str | None = None,
+) -> DFGTable:
+    """Reads a texture written by :func:`export_dfg_image` back into a table.
+
+    The parameters come from the JSON file beside the image; as in
+    :func:`load_dfg`, each option that is not ``None`` is an expected parameter,
+    and a mismatch (or a missing JSON file) **raises** ``ValueError``. ``E_avg`` is
+    recomputed from the decoded ``E``; values carry the image's quantisation.
+
+    Args:
+        path: A ``.png`` or ``.exr`` file from :func:`export_dfg_image`.
+        size: Expected texels per axis.
+        num_samples: Expected points per texel.
+        visibility: Expected visibility.
+        sampling: Expected texel placement.
+        sequence: Expected point set.
+        n_dot_v_axis: Expected column coordinate.
+
+    Returns:
+        The table (float32); without a sheen channel if none was exported.
+
+    Raises:
+        ValueError: If the JSON file is missing or the parameters do not match.
+    """
+    image_path = Path(path)
+    sidecar = _sidecar(image_path)
+    if not sidecar.is_file():
+        raise ValueError(f"{sidecar} is missing: cannot check the table's parameters")
+    stored = json.loads(sidecar.read_text())
+    _check_parameters(
+        path,
+        stored,
+        size=size,
+        num_samples=num_samples,
+        visibility=visibility,
+        sampling=sampling,
+        sequence=sequence,
+        n_dot_v_axis=n_dot_v_axis,
+    )
+    image = read_image(image_path, channels=3).astype(np.float64)
+    planes = dict(
+        zip(DFG_IMAGE_LAYOUTS[stored["layout"]], np.moveaxis(image, -1, 0), strict=True)
+    )
+    if "albedo" in planes:
+        bias, scale = planes["bias"], planes["albedo"] - planes["bias"]
+    else:
+        scale, bias = planes["scale"], planes["bias"]
+    weights = _e_avg_weights(stored["size"], stored["sampling"], stored["n_dot_v_axis"])
+    e_avg = (scale + bias) @ weights
+    sheen = planes.get("sheen") if stored["sheen"] else None
+    children = [
+        None if x is None else jnp.asarray(x, jnp.float32)
+        for x in (scale, bias, e_avg, sheen)
+    ]
+    return _unflatten_table(tuple(stored[name] for name in _TABLE_META), children)

@@ -292,9 +292,9 @@ def test_prefilter_does_not_recompile() -> None:
     assert step._cache_size() == 1
     # The eager entry point reuses its own jitted program too.
     ibl.prefilter_specular(faces, size=4, num_samples=4)
-    before = ibl._prefilter._cache_size()
+    before = ibl._prefilter._prefilter._cache_size()
     ibl.prefilter_specular(3.0 * faces, size=4, num_samples=4)
-    assert ibl._prefilter._cache_size() == before
+    assert ibl._prefilter._prefilter._cache_size() == before
 
 
 def test_prefilter_rejects_bad_input() -> None:

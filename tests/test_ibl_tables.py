@@ -260,10 +260,10 @@ def test_e_avg_is_the_integral_of_the_interpolant(texels: str, axis: str) -> Non
         np.testing.assert_allclose(float(e_avg[0]), want, atol=2e-6)
     # E = u, linear in the coordinate, is interpolated exactly with edge texels:
     # 2 int mu^2 dmu = 2/3 on the linear axis, 2 int sqrt(mu) mu dmu = 4/5 on sqrt.
-    w = ibl._e_avg_weights(8, "edge", axis)
+    w = brdf._dfg._e_avg_weights(8, "edge", axis)
     want = 2 / 3 if axis == "linear" else 4 / 5
     np.testing.assert_allclose(w @ np.linspace(0, 1, 8), want, rtol=1e-14)
-    w = ibl._e_avg_weights(8, texels, axis)
+    w = brdf._dfg._e_avg_weights(8, texels, axis)
     np.testing.assert_allclose(w.sum(), 1.0, rtol=1e-14)
 
 
@@ -667,9 +667,9 @@ def test_dtypes_are_preserved(float_dtype: type) -> None:
 
 def test_build_does_not_recompile() -> None:
     ibl.dfg_lut(size=6, num_samples=32)
-    before = ibl._build_dfg._cache_size()
+    before = ibl._tables._build_dfg._cache_size()
     ibl.dfg_lut(size=6, num_samples=32)
-    assert ibl._build_dfg._cache_size() == before
+    assert ibl._tables._build_dfg._cache_size() == before
     f = jax.jit(ibl.lookup_dfg)
     t = ibl.dfg_lut(size=6, num_samples=32)
     f(t, 0.5, 0.5)

@@ -31,7 +31,6 @@ MAX_LINES = 1500
 KNOWN_LONG: dict[str, int] = {
     "jaxpbr/envmap.py": 1714,
     "jaxpbr/gltf.py": 2046,
-    "jaxpbr/ibl.py": 2854,
     "jaxpbr/ltc.py": 2704,
     "jaxpbr/sampling.py": 1611,
 }
@@ -47,19 +46,18 @@ KNOWN_PRIVATE_USES: set[tuple[str, str]] = {
     ("jaxpbr._ltc_texture", "jaxpbr.ltc._mis_estimate"),
     ("jaxpbr._ltc_texture", "jaxpbr.ltc._reference_frame"),
     ("jaxpbr.color", "jaxpbr.io._atomic_write_bytes"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._FORMAT_VERSION"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._MIN_ALBEDO"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._TABLE_DATA"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._TABLE_META"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._e_avg_weights"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._n_dot_v_nodes"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._roughness_nodes"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._unflatten_table"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._dfg._with_channels"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._model._dielectric_f0_f90"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._terms._MIN_SHEEN_ALPHA"),
-    ("jaxpbr.ibl", "jaxpbr.brdf._terms._charlie_lambda"),
-    ("jaxpbr.ibl", "jaxpbr.io._atomic_write"),
+    ("jaxpbr.ibl._split_sum", "jaxpbr.brdf._model._dielectric_f0_f90"),
+    ("jaxpbr.ibl._tables", "jaxpbr.brdf._dfg._e_avg_weights"),
+    ("jaxpbr.ibl._tables", "jaxpbr.brdf._dfg._n_dot_v_nodes"),
+    ("jaxpbr.ibl._tables", "jaxpbr.brdf._dfg._roughness_nodes"),
+    ("jaxpbr.ibl._tables", "jaxpbr.brdf._dfg._unflatten_table"),
+    ("jaxpbr.ibl._tables", "jaxpbr.brdf._terms._MIN_SHEEN_ALPHA"),
+    ("jaxpbr.ibl._tables", "jaxpbr.brdf._terms._charlie_lambda"),
+    ("jaxpbr.io", "jaxpbr.brdf._dfg._FORMAT_VERSION"),
+    ("jaxpbr.io", "jaxpbr.brdf._dfg._TABLE_DATA"),
+    ("jaxpbr.io", "jaxpbr.brdf._dfg._TABLE_META"),
+    ("jaxpbr.io", "jaxpbr.brdf._dfg._e_avg_weights"),
+    ("jaxpbr.io", "jaxpbr.brdf._dfg._unflatten_table"),
     ("jaxpbr.ltc", "jaxpbr.io._atomic_write"),
     ("jaxpbr.ltc", "jaxpbr.sampling._concentric_disk"),
     ("jaxpbr.raster.deferred", "jaxpbr.brdf._model._dielectric_f0_f90"),
@@ -191,7 +189,8 @@ def _circles(graph: dict[str, set[str]]) -> set[frozenset[str]]:
 def test_the_graph_is_read() -> None:
     # Guards the reader: a broken resolver would find no edges and pass.
     graph, _ = _edges()
-    assert "jaxpbr.brdf" in graph["jaxpbr.ibl"]
+    assert "jaxpbr.brdf._dfg" in graph["jaxpbr.ibl"]
+    assert "jaxpbr.ibl._prefilter" in graph["jaxpbr.ibl._split_sum"]
     assert "jaxpbr.brdf" in graph["jaxpbr.sampling"]
     assert "jaxpbr.brdf._terms" in graph["jaxpbr.brdf._model"]
     assert _may_use_private("jaxpbr.brdf._model", "jaxpbr.brdf._terms")
@@ -223,7 +222,8 @@ def test_brdf_imports_no_integrator() -> None:
     graph, _ = _edges()
     brdf = {m for m in graph if m == "jaxpbr.brdf" or m.startswith("jaxpbr.brdf.")}
     imported = set().union(*(graph[m] for m in brdf))
-    assert not imported & {"jaxpbr.ibl", "jaxpbr.sampling", "jaxpbr.ltc"}
+    above = {"jaxpbr.ibl", "jaxpbr.sampling", "jaxpbr.ltc"}
+    assert not {m for m in imported if m in above or _package(m) in above}
 
 
 def test_circles_are_found() -> None:

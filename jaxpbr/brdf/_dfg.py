@@ -3,10 +3,11 @@ r"""DFG tables: the table type, its lookups and the multiple-scattering compensa
 :class:`DFGTable` holds the split-sum scale and bias of the GGX lobe, the
 Kulla-Conty average albedo and the sheen albedo over (perceptual roughness, n.v);
 the lookups read it bilinearly, and the compensation terms of
-:func:`jaxpbr.brdf.evaluate`'s ``multiple_scattering`` modes are built on them.
-Tables are built by :func:`jaxpbr.ibl.dfg_lut`, which also documents them (their
-layout, estimators and accuracy); this module is their shared lower layer, so the
-BRDF uses a table without importing the integrators that build it. The lookups
+:func:`jaxpbr.brdf.evaluate`'s ``multiple_scattering`` modes and
+:func:`specular_albedo`, the albedo of the compensated specular lobe, are built on
+them. Tables are built by :func:`jaxpbr.ibl.dfg_lut`, which also documents them
+(their layout, estimators and accuracy); this module is their shared lower layer, so
+the BRDF uses a table without importing the integrators that build it. The lookups
 and compensation terms are each one jitted program (compiled once per input shape
 and dtype).
 """
@@ -14,6 +15,7 @@ and dtype).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -22,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxpbr.brdf._terms import MIN_PERCEPTUAL_ROUGHNESS
+from jaxpbr.brdf._terms import MIN_PERCEPTUAL_ROUGHNESS, MULTIPLE_SCATTERING_MODES
 
 #: Visibility of the tabulated GGX lobe: table name -> name in
 #: :data:`jaxpbr.brdf.VISIBILITY_TERMS` (the ``visibility`` option of
@@ -577,3 +579,68 @@ def energy_compensation_filament(
     f0, (e,) = _with_channels(f0, e)
     e = jnp.maximum(e, _MIN_ALBEDO)
     return 1.0 + f0 * (1.0 / e - 1.0)
+
+
+@functools.partial(jax.jit, static_argnames=("multiple_scattering",))
+def specular_albedo(
+    table: DFGTable,
+    n_dot_v: Float[ArrayLike, "*#batch"],
+    perceptual_roughness: Float[ArrayLike, "*#batch"],
+    f0: Float[ArrayLike, "*#batch 3"],
+    *,
+    f90: Float[ArrayLike, "*#batch 3"] | float = 1.0,
+    multiple_scattering: str = "none",
+) -> Float[Array, "*batch 3"]:
+    r"""Directional albedo of the GGX specular lobe: the split-sum IBL factor.
+
+    .. math:: E_{spec} = f_0\,\mathrm{scale} + f_{90}\,\mathrm{bias}
+       \ \ (\texttt{"none"}),\quad E_{spec}\,c\ \ (\texttt{"filament"}),\quad
+       E_{spec} + F_{ms}(1 - E)\ \ (\texttt{"kulla\_conty2017"})
+
+    Image-based lighting multiplies the prefiltered radiance by this factor
+    (Karis's split sum); the two compensated forms are the albedos of the lobes
+    that :func:`jaxpbr.brdf.evaluate` uses with the same ``multiple_scattering``
+    option (``F_ms`` with Schlick's ``F_avg``).
+
+    Args:
+        table: From :func:`dfg_lut`.
+        n_dot_v: Cosine of the view direction.
+        perceptual_roughness: Perceptual roughness.
+        f0: RGB reflectance at normal incidence.
+        f90: RGB reflectance at grazing incidence.
+        multiple_scattering: Name in :data:`jaxpbr.brdf.MULTIPLE_SCATTERING_MODES`.
+
+    Returns:
+        RGB albedo with the broadcast batch shape.
+
+    Gradient contract:
+        As :func:`lookup_dfg`; linear in ``f0`` and ``f90`` without compensation.
+
+    References:
+        Karis 2013; Filament section 4.7.2; Kulla and Conty 2017 (see
+        :func:`dfg_lut`).
+
+    Examples:
+        >>> from jaxpbr.ibl import dfg_lut
+        >>> table = dfg_lut(size=32, num_samples=256, sheen=False)
+        >>> e = specular_albedo(table, 0.5, 1.0, jnp.ones(3),
+        ...                     multiple_scattering="kulla_conty2017")
+        >>> round(float(e[0]), 3)
+        1.0
+    """
+    if multiple_scattering not in MULTIPLE_SCATTERING_MODES:
+        raise ValueError(
+            f"unknown multiple scattering mode {multiple_scattering!r}; valid names: "
+            f"{', '.join(MULTIPLE_SCATTERING_MODES)}"
+        )
+    scale, bias = lookup_dfg(table, n_dot_v, perceptual_roughness)
+    e, e_avg = lookup_albedo(table, n_dot_v, perceptual_roughness)
+    f0, (scale, bias, e, e_avg) = _with_channels(f0, scale, bias, e, e_avg)
+    f90 = jnp.broadcast_to(jnp.asarray(f90, f0.dtype), f0.shape)
+    single = f0 * scale + f90 * bias
+    if multiple_scattering == "filament":
+        return single * (1.0 + f0 * (1.0 / jnp.maximum(e, _MIN_ALBEDO) - 1.0))
+    if multiple_scattering == "kulla_conty2017":
+        f_ms = multiple_scattering_fresnel(average_fresnel_schlick(f0, f90=f90), e_avg)
+        return single + f_ms * (1.0 - e)
+    return single

@@ -1,0 +1,403 @@
+r"""Split-sum shading under an environment, and its occlusion terms.
+
+:func:`shade_ibl` lights a material by the split sum: the prefiltered radiance
+(:func:`jaxpbr.ibl.prefilter_specular`) times the specular albedo of the DFG table
+(:func:`jaxpbr.ibl.specular_albedo`), plus the diffuse term from irradiance
+(:func:`jaxpbr.ibl.sh_irradiance` or :func:`jaxpbr.ibl.irradiance_cube`).
+:func:`specular_dominant_direction` bends the lookup towards the normal,
+:func:`horizon_occlusion` and :func:`specular_occlusion_lagarde2014` attenuate the
+reflection. World frame, maps and units: :mod:`jaxpbr.ibl`; the approximation and
+its limits are derived in the prefilter's documentation
+(:func:`jaxpbr.ibl.prefilter_specular`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from jaxpbr import brdf, envmap
+from jaxpbr._math import dot, safe_normalize
+from jaxpbr.brdf._dfg import (
+    DFGTable,
+    specular_albedo,
+)
+from jaxpbr.brdf._model import _dielectric_f0_f90
+from jaxpbr.ibl._common import _as_float, _choose
+from jaxpbr.ibl._irradiance import SHLighting, sh_irradiance
+from jaxpbr.ibl._prefilter import roughness_to_mip
+
+# Smallest n.v of the split-sum lookups: Filament's MIN_N_DOT_V (clampNoV). It
+# keeps the base of Lagarde's specular-occlusion power positive (a finite
+# gradient at ao = 0, n.v = 0); the DFG tables are read at their n.v = 0 edge
+# there anyway (1e-4 is within 1/100 of a texel of a 128-texel table).
+_MIN_N_DOT_V = 1e-4
+
+# Material extensions shade_ibl does not light (their switching fields).
+_IBL_UNSUPPORTED_EXTENSIONS = (
+    "clearcoat",
+    "sheen_color",
+    "anisotropy_strength",
+    "diffuse_transmission",
+)
+
+
+@jax.jit
+def specular_dominant_direction(
+    n: Float[ArrayLike, "*#batch 3"],
+    r: Float[ArrayLike, "*#batch 3"],
+    alpha: Float[ArrayLike, "*#batch"],
+) -> Float[Array, "*batch 3"]:
+    r"""Filament's dominant direction: the reflection bent towards the normal.
+
+    .. math:: R' = \frac{\operatorname{lerp}(R, n, \alpha^2)}{\lVert
+       \operatorname{lerp}(R, n, \alpha^2)\rVert}
+
+    Filament's ``getSpecularDominantDirection(n, r, roughness)`` = ``mix(r, n,
+    roughness * roughness)`` with ``roughness`` = :math:`\alpha` (its
+    ``pixel.roughness``, perceptual roughness squared), as ``getReflectedVector``
+    calls it; normalised here (Filament leaves it to the cube-map lookup). The
+    peak of :math:`f\,(n\cdot l)` moves from the mirror direction towards ``n``
+    as the lobe widens (the off-specular peak, from masking and the cosine);
+    Lagarde and de Rousiers fitted a similar lerp to that peak.
+
+    Args:
+        n: Unit normal.
+        r: Unit mirror direction ``reflect(-v, n)``.
+        alpha: GGX width (:func:`jaxpbr.brdf.perceptual_roughness_to_alpha`).
+
+    Returns:
+        Unit direction; ``R`` at :math:`\alpha = 0`, ``n`` at :math:`\alpha = 1`.
+
+    Gradient contract:
+        Smooth in all inputs (a safe normalisation: finite where the lerp is 0).
+
+    References:
+        Guy, Agopian. "Physically Based Rendering in Filament", section 5.3.4 and
+        ``shaders/src/light_indirect.fs`` (``getSpecularDominantDirection``,
+        ``getReflectedVector``). https://google.github.io/filament/Filament.html
+
+        Lagarde, de Rousiers. "Moving Frostbite to Physically Based Rendering
+        3.0" (the dominant direction of the specular lobe). SIGGRAPH 2014
+        course notes.
+        https://www.ea.com/frostbite/news/moving-frostbite-to-pb
+
+    Examples:
+        >>> n, r = jnp.array([0.0, 1.0, 0.0]), jnp.array([1.0, 0.0, 0.0])
+        >>> [round(c, 4) for c in specular_dominant_direction(n, r, 0.5).tolist()]
+        [0.9487, 0.3162, 0.0]
+    """
+    n = _as_float(n)
+    r = _as_float(r)
+    alpha = _as_float(alpha)
+    batch = jnp.broadcast_shapes(n.shape[:-1], r.shape[:-1], alpha.shape)
+    n = jnp.broadcast_to(n, (*batch, 3))
+    r = jnp.broadcast_to(r, (*batch, 3))
+    a2 = jnp.broadcast_to(alpha * alpha, batch)[..., None]
+    return safe_normalize(r + a2 * (n - r))
+
+
+@jax.jit
+def horizon_occlusion(
+    r: Float[ArrayLike, "*#batch 3"], n: Float[ArrayLike, "*#batch 3"]
+) -> Float[Array, "*batch"]:
+    r"""Horizon fading of reflections that point below the surface (Russell).
+
+    .. math:: h = \min(1 + R\cdot n, 1)^2
+
+    Filament's listing for section 5.6.2.1: 1 for reflection directions above the
+    tangent plane of ``n``, falling to 0 as ``R`` turns straight into the
+    surface. With ``n`` the shading normal and ``R = reflect(-v, n)`` it fades the
+    reflection of a normal-mapped surface viewed from behind its normal
+    (``R . n = n . v < 0``); pass the geometric normal for the light leaking that
+    Russell describes.
+
+    Args:
+        r: Unit reflection (or dominant) direction.
+        n: Unit normal the horizon belongs to.
+
+    Returns:
+        The factor in ``[0, 1]``.
+
+    Gradient contract:
+        :math:`2 (1 + R\cdot n)` times the dot's gradient below the horizon, zero
+        above (the ``min``).
+
+    References:
+        Russell. "Horizon Occlusion for Normal Mapped Reflections". Marmoset blog,
+        2015. https://marmoset.co/posts/horizon-occlusion-for-normal-mapped-reflections/
+
+        Guy, Agopian. "Physically Based Rendering in Filament", section 5.6.2.1
+        (horizon specular occlusion). https://google.github.io/filament/Filament.html
+
+    Examples:
+        >>> r = jnp.array([0.8, -0.6, 0.0])
+        >>> round(float(horizon_occlusion(r, jnp.array([0.0, 1.0, 0.0]))), 4)
+        0.16
+    """
+    h = jnp.minimum(1.0 + dot(_as_float(r), _as_float(n)), 1.0)
+    return h * h
+
+
+@jax.jit
+def specular_occlusion_lagarde2014(
+    n_dot_v: Float[ArrayLike, "*#batch"],
+    ambient_occlusion: Float[ArrayLike, "*#batch"],
+    alpha: Float[ArrayLike, "*#batch"],
+) -> Float[Array, "*batch"]:
+    r"""Lagarde and de Rousiers' specular occlusion derived from ambient occlusion.
+
+    .. math:: s = \operatorname{saturate}\big((n\cdot v + a)^{2^{-16\alpha - 1}}
+       - 1 + a\big)
+
+    A fit that equals the ambient occlusion ``a`` for rough surfaces and lets
+    smooth ones seen head-on reflect more (their narrow lobe escapes through the
+    unoccluded cone); Filament's ``SpecularAO_Lagarde`` with ``roughness`` =
+    :math:`\alpha`. ``a = 1`` gives 1 and ``a = 0`` gives 0 exactly.
+
+    Args:
+        n_dot_v: Cosine of the view direction, clamped to ``[1e-4, 1]``.
+        ambient_occlusion: Ambient occlusion (visibility) in ``[0, 1]``.
+        alpha: GGX width (perceptual roughness squared).
+
+    Returns:
+        The specular visibility in ``[0, 1]``.
+
+    Gradient contract:
+        Smooth inside ``(0, 1)``, zero where the saturate clamps; the clamp of
+        ``n_dot_v`` keeps the power's base positive (finite everywhere).
+
+    References:
+        Lagarde, de Rousiers. "Moving Frostbite to Physically Based Rendering
+        3.0" (specular occlusion from ambient occlusion). SIGGRAPH 2014 course
+        notes.
+        https://www.ea.com/frostbite/news/moving-frostbite-to-pb
+
+        Guy, Agopian. "Physically Based Rendering in Filament", section 5.6.2
+        (specular occlusion). https://google.github.io/filament/Filament.html
+
+    Examples:
+        >>> round(float(specular_occlusion_lagarde2014(1.0, 0.5, 0.25)), 4)
+        0.5128
+    """
+    n_dot_v = jnp.clip(_as_float(n_dot_v), _MIN_N_DOT_V, 1.0)
+    ao = _as_float(ambient_occlusion)
+    alpha = _as_float(alpha)
+    power = jnp.exp2(-16.0 * alpha - 1.0)
+    # n.v >= 1e-4 and ao >= 0 keep the base positive.
+    base = jnp.maximum(n_dot_v + ao, _MIN_N_DOT_V)
+    return jnp.clip(base**power - 1.0 + ao, 0.0, 1.0)
+
+
+def shade_ibl(
+    material: brdf.MetallicRoughnessMaterial | brdf.SpecularGlossinessMaterial,
+    n: Float[ArrayLike, "*#batch 3"],
+    v: Float[ArrayLike, "*#batch 3"],
+    *,
+    prefiltered: envmap.CubeMap,
+    irradiance: envmap.CubeMap | SHLighting | Float[ArrayLike, "9 3"],
+    dfg_table: DFGTable,
+    multiple_scattering: str = "none",
+    dominant_direction: bool = True,
+    horizon: bool = True,
+    specular_occlusion: Float[ArrayLike, "*#batch"] | None = None,
+    diffuse_occlusion: Float[ArrayLike, "*#batch"] | None = None,
+) -> Float[Array, "*batch 3"]:
+    r"""Outgoing radiance under an environment by the split-sum approximation.
+
+    .. math:: L_o = \frac{c_{diff}}{\pi}\,E(n)\,o_d + \bar L\big(R',\ \lambda(r)
+       \big)\,E_{spec}(n\cdot v, r)\,h(R', n)\,s(n\cdot v, a, \alpha)
+
+    with the Filament mix of the material (:math:`c_{diff} = (1 - m)\,c`,
+    :math:`f_0 = (1 - m) f_{0,diel} + m\,c`, :math:`f_{90} = (1 - m) f_{90,diel} +
+    m`, as :func:`jaxpbr.brdf.evaluate` with ``mixing="filament"`` and the Lambert
+    diffuse term); the irradiance :math:`E(n)` from SH coefficients
+    (:func:`sh_irradiance`, clamped at 0) or an irradiance cube
+    (:func:`irradiance_cube`); the prefiltered radiance :math:`\bar L`
+    (:func:`prefilter_specular`) read trilinearly at :func:`roughness_to_mip`;
+    :math:`E_{spec} = f_0\,\mathrm{scale} + f_{90}\,\mathrm{bias}`, compensated
+    for multiple scattering as :func:`specular_albedo` (so that a white furnace
+    gives :math:`L` times the albedo of the lobe ``brdf.evaluate`` uses with the
+    same option); :math:`R'` = :func:`specular_dominant_direction` of
+    :math:`R = \mathrm{reflect}(-v, n)` or ``R`` itself; :math:`h` =
+    :func:`horizon_occlusion` or 1; :math:`s` =
+    :func:`specular_occlusion_lagarde2014` of the ambient occlusion ``a`` or 1;
+    :math:`o_d` the diffuse occlusion or 1.
+
+    The split sum is exact for a constant environment (up to the tables'
+    accuracy) and otherwise assumes ``n = v = R`` in the prefilter (see
+    :func:`prefilter_specular`). Extensions (clearcoat, sheen, anisotropy,
+    diffuse transmission) are not handled and raise ``ValueError``.
+
+    Args:
+        material: A metallic-roughness (or specular-glossiness, converted)
+            material without extensions.
+        n: Unit shading normal, world frame.
+        v: Unit direction towards the viewer.
+        prefiltered: From :func:`prefilter_specular` (RGB).
+        irradiance: SH coefficients ``(9, 3)`` (:func:`sh_project`), an
+            :class:`SHLighting` (:func:`sh_project_with_lights`) or an
+            irradiance cube map (:func:`irradiance_cube`).
+        dfg_table: From :func:`dfg_lut`.
+        multiple_scattering: Name in :data:`jaxpbr.brdf.MULTIPLE_SCATTERING_MODES`.
+        dominant_direction: Whether to bend the lookup towards ``n``.
+        horizon: Whether to fade reflections below the horizon of ``n``.
+        specular_occlusion: Ambient occlusion in ``[0, 1]`` from which Lagarde's
+            specular occlusion is derived; ``None`` = unoccluded.
+        diffuse_occlusion: Factor of the diffuse term in ``[0, 1]`` (usually the
+            same ambient occlusion); ``None`` = 1.
+
+    Returns:
+        RGB outgoing radiance, in the units of the environment.
+
+    Raises:
+        ValueError: For an unknown ``multiple_scattering`` name, a material with
+            extensions, or a prefiltered map that is not RGB.
+
+    Gradient contract:
+        Differentiable in the material (through the DFG lookups, the mip level and
+        the dominant direction), in ``n`` and ``v`` (through the lookups:
+        piecewise smooth), and linear in the prefiltered and irradiance data (so
+        through :func:`prefilter_specular` and :func:`sh_project` in the
+        environment). Zero where clamped: ``n.v`` below 1e-4, perceptual
+        roughness below :data:`jaxpbr.brdf.MIN_PERCEPTUAL_ROUGHNESS` in the
+        tables, negative SH irradiance.
+
+    References:
+        Karis. "Real Shading in Unreal Engine 4". SIGGRAPH 2013 course notes.
+        https://blog.selfshadow.com/publications/s2013-shading-course/
+
+        Guy, Agopian. "Physically Based Rendering in Filament", sections 5.3.4
+        (image based lights) and 5.6 (occlusion).
+        https://google.github.io/filament/Filament.html
+
+        Lagarde, de Rousiers. "Moving Frostbite to Physically Based Rendering
+        3.0". SIGGRAPH 2014 course notes.
+        https://www.ea.com/frostbite/news/moving-frostbite-to-pb
+
+        Ramamoorthi, Hanrahan. "An Efficient Representation for Irradiance
+        Environment Maps". SIGGRAPH 2001. https://doi.org/10.1145/383259.383317
+
+    Examples:
+        >>> from jaxpbr.ibl import dfg_lut, prefilter_specular, sh_project
+        >>> table = dfg_lut(size=32, num_samples=256, sheen=False)
+        >>> prefiltered = prefilter_specular(jnp.ones((6, 8, 8, 3)), size=8)
+        >>> white_metal = brdf.MetallicRoughnessMaterial(
+        ...     base_color=[1.0, 1.0, 1.0], metallic=1.0, perceptual_roughness=0.5)
+        >>> z = jnp.array([0.0, 0.0, 1.0])
+        >>> out = shade_ibl(white_metal, z, z, prefiltered=prefiltered,
+        ...                 irradiance=sh_project(jnp.ones((8, 16, 3))),
+        ...                 dfg_table=table, multiple_scattering="kulla_conty2017")
+        >>> round(float(out[0]), 3)  # a white furnace: all the light comes back
+        1.0
+    """
+    _choose(
+        "multiple scattering mode", multiple_scattering, brdf.MULTIPLE_SCATTERING_MODES
+    )
+    if isinstance(material, brdf.SpecularGlossinessMaterial):
+        material = material.to_metallic_roughness()
+    extensions = [
+        name
+        for name in _IBL_UNSUPPORTED_EXTENSIONS
+        if getattr(material, name) is not None
+    ]
+    if extensions:
+        raise ValueError(
+            f"shade_ibl handles the base layer only; the material has "
+            f"{', '.join(extensions)} set"
+        )
+    if prefiltered.channels != 3:
+        raise ValueError(
+            f"the prefiltered map must be RGB, it has {prefiltered.channels} channels"
+        )
+    return _shade_ibl(
+        material,
+        _as_float(n),
+        _as_float(v),
+        prefiltered,
+        irradiance
+        if isinstance(irradiance, envmap.CubeMap | SHLighting)
+        else _as_float(irradiance),
+        dfg_table,
+        None if specular_occlusion is None else _as_float(specular_occlusion),
+        None if diffuse_occlusion is None else _as_float(diffuse_occlusion),
+        multiple_scattering=multiple_scattering,
+        dominant_direction=bool(dominant_direction),
+        horizon=bool(horizon),
+    )
+
+
+# One program per option set, also when called eagerly (each operation of an
+# eager call would otherwise compile on its own).
+@functools.partial(
+    jax.jit, static_argnames=("multiple_scattering", "dominant_direction", "horizon")
+)
+def _shade_ibl(
+    material: brdf.MetallicRoughnessMaterial,
+    n: Array,
+    v: Array,
+    prefiltered: envmap.CubeMap,
+    irradiance: envmap.CubeMap | SHLighting | Array,
+    dfg_table: DFGTable,
+    specular_occlusion: Array | None,
+    diffuse_occlusion: Array | None,
+    *,
+    multiple_scattering: str,
+    dominant_direction: bool,
+    horizon: bool,
+) -> Array:
+    dtype = jnp.result_type(n, v, material.base_color)
+    batch = jnp.broadcast_shapes(
+        n.shape[:-1],
+        v.shape[:-1],
+        material.batch_shape,
+        *(x.shape for x in (specular_occlusion, diffuse_occlusion) if x is not None),
+    )
+    m = jax.tree_util.tree_map(lambda x: x.astype(dtype), material.broadcast_to(batch))
+    n = jnp.broadcast_to(n, (*batch, 3)).astype(dtype)
+    v = jnp.broadcast_to(v, (*batch, 3)).astype(dtype)
+    raw_n_dot_v = dot(n, v)
+    n_dot_v = jnp.clip(raw_n_dot_v, _MIN_N_DOT_V, 1.0)
+    pr = m.perceptual_roughness
+    alpha = brdf.perceptual_roughness_to_alpha(pr)
+
+    r = 2.0 * raw_n_dot_v[..., None] * n - v
+    if dominant_direction:
+        r = specular_dominant_direction(n, r, alpha)
+    level = roughness_to_mip(pr, num_levels=prefiltered.num_levels)
+    radiance = envmap.lookup_cube_trilinear(prefiltered, r, level).astype(dtype)
+
+    diel_f0, diel_f90 = _dielectric_f0_f90(m)
+    metallic = m.metallic[..., None]
+    f0 = diel_f0 * (1.0 - metallic) + metallic * m.base_color
+    f90 = jnp.broadcast_to(diel_f90 * (1.0 - metallic) + metallic, f0.shape)
+    e_spec = specular_albedo(
+        dfg_table,
+        n_dot_v,
+        pr,
+        f0,
+        f90=f90,
+        multiple_scattering=multiple_scattering,
+    )
+    specular = radiance * e_spec.astype(dtype)
+    if horizon:
+        specular = specular * horizon_occlusion(r, n)[..., None]
+    if specular_occlusion is not None:
+        ao = jnp.broadcast_to(specular_occlusion.astype(dtype), batch)
+        so = specular_occlusion_lagarde2014(n_dot_v, ao, alpha)
+        specular = specular * so[..., None]
+
+    if isinstance(irradiance, envmap.CubeMap):
+        e = envmap.lookup_cube(irradiance, n)
+    else:
+        e = sh_irradiance(irradiance, n)
+    e = jnp.maximum(e.astype(dtype), 0.0)
+    diffuse = m.base_color * (1.0 - metallic) * e * (1.0 / math.pi)
+    if diffuse_occlusion is not None:
+        od = jnp.broadcast_to(diffuse_occlusion.astype(dtype), batch)
+        diffuse = diffuse * od[..., None]
+    return diffuse + specular
