@@ -302,6 +302,27 @@ def test_gltf_mixing_is_built_from_its_terms(x64: None) -> None:
     np.testing.assert_allclose(got, want, rtol=MODEL_F64_RTOL)
 
 
+def test_dielectric_f0_f90(x64: None) -> None:
+    # Filament: f0 = 0.16 reflectance^2 (0.04 at the default 0.5), f90 = 1, one
+    # channel for a white specular colour.
+    f0, f90 = brdf.dielectric_f0_f90(_material(**BASIC))
+    np.testing.assert_allclose(np.asarray(f0), [0.04], rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(f90), [1.0])
+    # KHR_materials_ior and _specular: min(((ior - 1) / (ior + 1))^2 color, 1) s, s;
+    # the colour's first channel is clamped to 1 (40 x 0.04 = 1.6).
+    ior, s = 1.5, 0.8
+    m = _material(**BASIC, ior=ior, specular_factor=s, specular_color=(40.0, 0.5, 2.0))
+    f0, f90 = brdf.dielectric_f0_f90(m)
+    want = np.minimum(((ior - 1) / (ior + 1)) ** 2 * np.array([40.0, 0.5, 2.0]), 1)
+    np.testing.assert_allclose(np.asarray(f0), want * s, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(f90), [s])
+    # Each output has the batch shape of the fields it is made of.
+    m = _material(**{**BASIC, "reflectance": jnp.linspace(0.0, 1.0, 4)})
+    f0, f90 = brdf.dielectric_f0_f90(m.broadcast_to(m.batch_shape))
+    assert f0.shape == (4, 1) and f90.shape == (4, 1)
+    np.testing.assert_allclose(np.asarray(f0[:, 0]), 0.16 * np.linspace(0, 1, 4) ** 2)
+
+
 def test_specular_glossiness_model(x64: None) -> None:
     diffuse = np.array([[0.6, 0.4, 0.2]])
     specular = np.array([[0.3, 0.2, 0.5]])

@@ -283,6 +283,50 @@ def test_ndf_reference_values(x64: None) -> None:
     )
 
 
+def test_lambda_charlie(x64: None) -> None:
+    # Estevez and Kulla 2017, table 1 at alpha = 1 (t = 0): L(x) = a / (1 + b x^c) +
+    # d x + e; Lambda = exp(L(cos)) below cos = 1/2, exp(2 L(1/2) - L(1 - cos)) above.
+    a, b, c, d, e = 21.5473, 3.82987, 0.19823, -1.97760, -4.32054
+
+    def fit(x: float) -> float:
+        return a / (1.0 + b * x**c) + d * x + e
+
+    np.testing.assert_allclose(
+        float(brdf.lambda_charlie(0.3, 1.0)), math.exp(fit(0.3)), rtol=1e-13
+    )
+    np.testing.assert_allclose(
+        float(brdf.lambda_charlie(0.8, 1.0)),
+        math.exp(2.0 * fit(0.5) - fit(0.2)),
+        rtol=1e-13,
+    )
+    cosines = jnp.linspace(0.0, 1.0, 101)
+    for alpha in (brdf.MIN_SHEEN_ALPHA, 0.3, 1.0):
+        lam = np.asarray(brdf.lambda_charlie(cosines, alpha))
+        # Positive and finite, masking less towards the normal, continuous where the
+        # mirrored form takes over.
+        assert np.all(np.isfinite(lam)) and np.all(lam > 0)
+        assert np.all(np.diff(lam) < 0)
+        np.testing.assert_allclose(
+            float(brdf.lambda_charlie(0.5 - 1e-12, alpha)),
+            float(brdf.lambda_charlie(0.5, alpha)),
+            rtol=1e-10,
+        )
+        # The visibility is the height-correlated Smith form of this Lambda.
+        nv, nl = 0.3, 0.8
+        g2 = 1.0 / (
+            1.0 + brdf.lambda_charlie(nv, alpha) + brdf.lambda_charlie(nl, alpha)
+        )
+        np.testing.assert_allclose(
+            float(brdf.visibility_charlie(nv, nl, alpha)),
+            float(g2) / (4.0 * nv * nl),
+            rtol=1e-14,
+        )
+    # Below the range of the fit the terms use MIN_SHEEN_ALPHA.
+    assert float(brdf.visibility_charlie(0.3, 0.8, 0.01)) == float(
+        brdf.visibility_charlie(0.3, 0.8, brdf.MIN_SHEEN_ALPHA)
+    )
+
+
 def test_anisotropic_ndf_reduces_to_isotropic(x64: None) -> None:
     rng = np.random.default_rng(0)
     h = rng.normal(size=(200, 3))

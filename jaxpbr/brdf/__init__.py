@@ -78,6 +78,7 @@ from jaxpbr.brdf._terms import (
     DIFFUSE_TERMS,
     FRESNEL_MODES,
     MIN_PERCEPTUAL_ROUGHNESS,
+    MIN_SHEEN_ALPHA,
     MIXING_MODES,
     MULTIPLE_SCATTERING_MODES,
     NDFS,
@@ -96,6 +97,7 @@ from jaxpbr.brdf._terms import (
     g1_smith_ggx,
     ior_from_f0,
     lambda_beckmann,
+    lambda_charlie,
     lambda_ggx,
     ndf_beckmann,
     ndf_blinn_phong,
@@ -133,6 +135,7 @@ from jaxpbr.brdf._lobes import (
 
 # isort: split
 from jaxpbr.brdf._model import (
+    dielectric_f0_f90,
     evaluate,
     evaluate_cosine,
     shade_punctual,
@@ -142,6 +145,7 @@ __all__ = [
     "DIFFUSE_TERMS",
     "FRESNEL_MODES",
     "MIN_PERCEPTUAL_ROUGHNESS",
+    "MIN_SHEEN_ALPHA",
     "MIXING_MODES",
     "MULTIPLE_SCATTERING_MODES",
     "NDFS",
@@ -153,6 +157,7 @@ __all__ = [
     "anisotropic_alphas",
     "check_material",
     "clearcoat_lobe",
+    "dielectric_f0_f90",
     "diffuse_burley",
     "diffuse_lambert",
     "diffuse_lobe",
@@ -168,6 +173,7 @@ __all__ = [
     "g1_smith_ggx",
     "ior_from_f0",
     "lambda_beckmann",
+    "lambda_charlie",
     "lambda_ggx",
     "ndf_beckmann",
     "ndf_blinn_phong",

@@ -51,9 +51,9 @@ from jaxpbr.brdf._terms import (
     _INV_PI,
     _MIN_COSINE,
     _MIN_HALF_VECTOR_LENGTH2,
-    _MIN_SHEEN_ALPHA,
     DIFFUSE_TERMS,
     FRESNEL_MODES,
+    MIN_SHEEN_ALPHA,
     MIXING_MODES,
     MULTIPLE_SCATTERING_MODES,
     NDFS,
@@ -201,7 +201,45 @@ def _shading_frame(
     }
 
 
-def _dielectric_f0_f90(m: MetallicRoughnessMaterial) -> tuple[Array, Array]:
+def dielectric_f0_f90(
+    material: MetallicRoughnessMaterial,
+) -> tuple[Float[Array, "*#batch channels"], Float[Array, "*#batch 1"]]:
+    r"""Reflectance of a material's dielectric layer at normal and grazing incidence.
+
+    .. math:: f_{0,d} = \min(f_0\,c_s,\ 1)\,s, \qquad f_{90,d} = s,
+
+    with :math:`f_0` = :func:`f0_from_reflectance` of the ``reflectance`` (Filament),
+    or :func:`f0_from_ior` of the ``ior`` when the material sets one
+    (KHR_materials_ior), the specular colour :math:`c_s` and the specular factor
+    ``s`` of KHR_materials_specular. The models mix them with the metal,
+    :math:`f_0 = (1 - m) f_{0,d} + m\,c_{base}` and :math:`f_{90} = (1 - m)
+    f_{90,d} + m` (:func:`evaluate`, and the split sum of
+    :func:`jaxpbr.ibl.shade_ibl`).
+
+    Args:
+        material: A metallic-roughness material.
+
+    Returns:
+        ``(f0, f90)``: ``f0`` with one channel for a white specular colour, three
+        for a tinted one; ``f90`` with one channel. Their batch shapes are those of
+        the fields they are made of; fields of different ranks must be broadcast
+        first (``material.broadcast_to(material.batch_shape)``, as the models do),
+        since rank promotion is explicit in this package.
+
+    References:
+        Guy, Agopian. "Physically Based Rendering in Filament", section 4.8.3.2.
+        Khronos. KHR_materials_ior and KHR_materials_specular, glTF 2.0 extension
+        specifications (the dielectric BRDF's ``f0`` and ``f90``).
+
+    Examples:
+        >>> m = MetallicRoughnessMaterial(
+        ...     base_color=[1.0, 1.0, 1.0], metallic=0.0, perceptual_roughness=0.5,
+        ...     ior=1.5, specular_factor=0.5, specular_color=[1.0, 0.5, 0.25])
+        >>> f0, f90 = dielectric_f0_f90(m)
+        >>> [round(x, 4) for x in f0.tolist()], f90.tolist()
+        ([0.02, 0.01, 0.005], [0.5])
+    """
+    m = material
     base_f0 = (
         f0_from_reflectance(m.reflectance) if m.ior is None else f0_from_ior(m.ior)
     )
@@ -240,7 +278,7 @@ def _layers(
     g = _shading_frame(n, v, l, front, compensated=compensated)
     alpha = perceptual_roughness_to_alpha(m.perceptual_roughness)
 
-    diel_f0, diel_f90 = _dielectric_f0_f90(m)
+    diel_f0, diel_f90 = dielectric_f0_f90(m)
     metallic = m.metallic[..., None]
     base_color = m.base_color
 
@@ -432,7 +470,7 @@ def _layers(
             g["n_dot_l"],
             g["n_dot_h"],
             m.sheen_color,
-            jnp.maximum(sheen_alpha, _MIN_SHEEN_ALPHA),
+            jnp.maximum(sheen_alpha, MIN_SHEEN_ALPHA),
             sin2_theta_h=g["sin2_theta_h"],
         )
         base = base * scaling[..., None] + sheen_rgb
@@ -488,7 +526,7 @@ def _layers(
             btdf = btdf * (1.0 - jnp.max(Ft, axis=-1, keepdims=True))
         if m.sheen_color is not None:
             sheen_alpha = jnp.maximum(
-                jnp.square(_companion(m.sheen_perceptual_roughness)), _MIN_SHEEN_ALPHA
+                jnp.square(_companion(m.sheen_perceptual_roughness)), MIN_SHEEN_ALPHA
             )
             strength = jnp.max(m.sheen_color, axis=-1)
             btdf = (

@@ -41,9 +41,11 @@ _DEFAULT_DIELECTRIC_F0 = 0.04
 # Clearcoat is a fixed IOR 1.5 layer (KHR_materials_clearcoat; Filament).
 _CLEARCOAT_F0 = 0.04
 
-# Estevez and Kulla clamp the sheen roughness from below before their Lambda fit,
-# which was fitted for r in [0.07, 1] only (Dassault Enterprise PBR 2021x, sheen).
-_MIN_SHEEN_ALPHA = 0.07
+#: Smallest sheen width ``alpha`` of the Charlie terms and of the models' sheen
+#: lobe: Estevez and Kulla clamp the sheen roughness from below before their Lambda
+#: fit, which was fitted for r in [0.07, 1] only (Dassault Enterprise PBR 2021x,
+#: sheen).
+MIN_SHEEN_ALPHA = 0.07
 
 # Smallest cosine n.v or n.l that the terms of the model (evaluate and friends) see
 # above the horizon; the public terms themselves take their cosines as given, and
@@ -926,9 +928,39 @@ def _charlie_l(x: Array, alpha: Array) -> Array:
     return a / (1.0 + b * jnp.exp(c * jnp.log(x_safe))) + d * x + e
 
 
-def _charlie_lambda(c: Array, alpha: Array) -> Array:
-    # Lambda(theta) = exp(L(cos)) for cos < 0.5, mirrored about 0.5 above it so that
-    # the fit stays well-behaved near the normal (Estevez and Kulla, section 3).
+def lambda_charlie(
+    n_dot_x: Float[ArrayLike, "*#batch"], alpha: Float[ArrayLike, "*#batch"]
+) -> Float[Array, "*batch"]:
+    r"""Smith Lambda of the Charlie sheen distribution (Estevez and Kulla's fit).
+
+    .. math:: \Lambda(\theta) = \begin{cases} e^{L(\cos\theta)} & \cos\theta <
+       \tfrac{1}{2} \\ e^{2 L(1/2) - L(1 - \cos\theta)} & \text{otherwise}
+       \end{cases},\qquad L(x) = \frac{a}{1 + b\,x^c} + d\,x + e,
+
+    with the five coefficients interpolated in :math:`(1 - \alpha)^2` between the
+    fits at :math:`\alpha = 1` and :math:`\alpha \to 0` (their table 1); mirrored
+    about 1/2 so that the fit stays well-behaved near the normal. The ``Lambda`` of
+    :func:`visibility_charlie`.
+
+    Args:
+        n_dot_x: Cosine of the direction with the normal, in ``[0, 1]``.
+        alpha: Sheen width ``sheen_perceptual_roughness**2``, in
+            ``[MIN_SHEEN_ALPHA, 1]``, the range of the fit (not clamped here;
+            :func:`visibility_charlie` clamps it).
+
+    Returns:
+        ``Lambda > 0``, decreasing in ``n.x`` (finite at 0, ~1e-8 at 1).
+
+    References:
+        Estevez, Kulla. "Production Friendly Microfacet Sheen BRDF". SIGGRAPH 2017,
+        section 3 and table 1.
+
+    Examples:
+        >>> round(float(lambda_charlie(0.5, 0.5)), 4)
+        0.9439
+    """
+    c = jnp.asarray(n_dot_x)
+    alpha = jnp.asarray(alpha)
     low = jnp.exp(_charlie_l(c, alpha))
     high = jnp.exp(
         2.0 * _charlie_l(jnp.full_like(c, 0.5), alpha) - _charlie_l(1.0 - c, alpha)
@@ -966,11 +998,11 @@ def visibility_charlie(
     """
     nv = jnp.asarray(n_dot_v)
     nl = jnp.asarray(n_dot_l)
-    a = jnp.maximum(jnp.asarray(alpha), _MIN_SHEEN_ALPHA)
+    a = jnp.maximum(jnp.asarray(alpha), MIN_SHEEN_ALPHA)
     ok = (nv > 0) & (nl > 0)
     nv_s = jnp.where(ok, nv, jnp.ones_like(nv))
     nl_s = jnp.where(ok, nl, jnp.ones_like(nl))
-    g2 = 1.0 / (1.0 + _charlie_lambda(nv_s, a) + _charlie_lambda(nl_s, a))
+    g2 = 1.0 / (1.0 + lambda_charlie(nv_s, a) + lambda_charlie(nl_s, a))
     value = g2 / (4.0 * nv_s * nl_s)
     return jnp.where(ok, value, jnp.zeros_like(value))
 
@@ -1003,7 +1035,7 @@ def sheen_directional_albedo(
         0.2294
     """
     mu = jnp.clip(jnp.asarray(n_dot_v), 0.0, 1.0)
-    a = jnp.maximum(jnp.asarray(alpha), _MIN_SHEEN_ALPHA)
+    a = jnp.maximum(jnp.asarray(alpha), MIN_SHEEN_ALPHA)
     c = 1.0 - mu
     return 0.65584461 * c * c * c + 1.0 / (
         4.16526551 + jnp.exp(-7.97291361 * jnp.sqrt(a) + 6.33516894)

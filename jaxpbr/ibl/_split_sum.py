@@ -26,7 +26,6 @@ from jaxpbr.brdf._dfg import (
     DFGTable,
     specular_albedo,
 )
-from jaxpbr.brdf._model import _dielectric_f0_f90
 from jaxpbr.ibl._common import _as_float, _choose
 from jaxpbr.ibl._irradiance import SHLighting, sh_irradiance
 from jaxpbr.ibl._prefilter import roughness_to_mip
@@ -371,7 +370,7 @@ def _shade_ibl(
     level = roughness_to_mip(pr, num_levels=prefiltered.num_levels)
     radiance = envmap.lookup_cube_trilinear(prefiltered, r, level).astype(dtype)
 
-    diel_f0, diel_f90 = _dielectric_f0_f90(m)
+    diel_f0, diel_f90 = brdf.dielectric_f0_f90(m)
     metallic = m.metallic[..., None]
     f0 = diel_f0 * (1.0 - metallic) + metallic * m.base_color
     f90 = jnp.broadcast_to(diel_f90 * (1.0 - metallic) + metallic, f0.shape)

@@ -91,7 +91,6 @@ from jaxpbr.brdf._dfg import (
     _roughness_nodes,
     _unflatten_table,
 )
-from jaxpbr.brdf._terms import _MIN_SHEEN_ALPHA, _charlie_lambda
 from jaxpbr.ibl._common import _choose
 from jaxpbr.io import load_dfg, save_dfg
 
@@ -193,10 +192,10 @@ def _sheen_albedo(mu: Array, alpha: Array, points: Array) -> Array:
     lx, ly = l[None, None, :, 0], l[None, None, :, 1]
     lz = l[:, 2]
     a = alpha[:, :1]  # (rows, 1)
-    lam_l = _charlie_lambda(jnp.broadcast_to(lz, (a.shape[0], lz.shape[0])), a)
+    lam_l = brdf.lambda_charlie(jnp.broadcast_to(lz, (a.shape[0], lz.shape[0])), a)
     front = mu > 0
     mu_safe = jnp.where(front, mu, jnp.ones_like(mu))
-    lam_v = _charlie_lambda(mu_safe, alpha)
+    lam_v = brdf.lambda_charlie(mu_safe, alpha)
     s = jnp.sqrt(jnp.maximum((1.0 - mu) * (1.0 + mu), 0.0))[..., None]
     hx = s + lx
     hz = mu[..., None] + lz[None, None, :]
@@ -278,7 +277,7 @@ def _build_dfg(
     sheen_table = None
     if sheen:
         # The sheen width of brdf's model: alpha = max(r^2, the fit's minimum).
-        sheen_alpha = jnp.maximum(jnp.square(nodes), _MIN_SHEEN_ALPHA)
+        sheen_alpha = jnp.maximum(jnp.square(nodes), brdf.MIN_SHEEN_ALPHA)
 
         def sheen_rows(a: Array) -> Array:
             mu = jnp.broadcast_to(mus[None, :], (rows, size))

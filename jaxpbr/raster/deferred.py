@@ -67,7 +67,6 @@ from jaxpbr._math import (
     safe_normalize,
     squared_norm,
 )
-from jaxpbr.brdf._model import _dielectric_f0_f90
 from jaxpbr.raster import shadow
 from jaxpbr.raster._pytree import register
 from jaxpbr.raster.antialias import antialias
@@ -709,7 +708,7 @@ def shade_gbuffer(
     if groups:
         lut = ltc.shipped_table() if ltc_table is None else ltc_table
         base = _base_layer(m)
-        diel_f0, diel_f90 = _dielectric_f0_f90(base)
+        diel_f0, diel_f90 = brdf.dielectric_f0_f90(base)
         metallic = base.metallic[..., None]
         f0 = diel_f0 * (1.0 - metallic) + metallic * base.base_color
         f90 = jnp.broadcast_to(diel_f90 * (1.0 - metallic) + metallic, f0.shape)
