@@ -80,14 +80,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, DTypeLike, Float, Float32
 
-from jaxpbr.brdf._dfg import (
-    _FORMAT_VERSION,
-    _TABLE_DATA,
-    _TABLE_META,
-    DFGTable,
-    _e_avg_weights,
-    _unflatten_table,
-)
+from jaxpbr.brdf._dfg import DFG_FORMAT_VERSION, DFGTable, dfg_e_avg_weights
 
 __all__ = [
     "DFG_IMAGE_LAYOUTS",
@@ -716,6 +709,12 @@ def read_cube_lut(
 # --------------------------------------------------------------------------------------
 # DFG tables (jaxpbr.ibl.dfg_lut): .npz files, and the RGB textures engines load
 
+# The arrays of a table file, under the names of the DFGTable fields they fill ("sheen"
+# may be absent), and the stored parameters that fill its other fields; the rest of
+# the parameters (format, size, sheen, dtype) are only checked.
+_DFG_ARRAYS = ("scale", "bias", "e_avg", "sheen")
+_DFG_FIELDS = ("num_samples", "visibility", "sampling", "sequence", "n_dot_v_axis")
+
 
 def save_dfg(table: DFGTable, path: str | os.PathLike[str]) -> Path:
     """Writes a table and its parameters to a ``.npz`` file, atomically.
@@ -744,7 +743,7 @@ def save_dfg(table: DFGTable, path: str | os.PathLike[str]) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, Any] = {
         name: np.asarray(getattr(table, name))
-        for name in _TABLE_DATA
+        for name in _DFG_ARRAYS
         if getattr(table, name) is not None
     }
     arrays["parameters"] = np.array(json.dumps(table.parameters, sort_keys=True))
@@ -804,7 +803,7 @@ def load_dfg(
         if "parameters" not in data:
             raise ValueError(f"{path} is not a table written by save_dfg")
         stored = json.loads(str(data["parameters"]))
-        arrays = {name: data[name] for name in _TABLE_DATA if name in data}
+        arrays = {name: data[name] for name in _DFG_ARRAYS if name in data}
     _check_parameters(
         path,
         stored,
@@ -819,11 +818,11 @@ def load_dfg(
     )
     # device_put, not jnp.asarray, which would run (and first compile) a program
     # per shape outside a trace.
-    children = [
-        None if arrays.get(name) is None else jax.device_put(arrays[name])
-        for name in _TABLE_DATA
-    ]
-    return _unflatten_table(tuple(stored[name] for name in _TABLE_META), children)
+    children: dict[str, Any] = {
+        name: None if arrays.get(name) is None else jax.device_put(arrays[name])
+        for name in _DFG_ARRAYS
+    }
+    return DFGTable(**children, **{name: stored[name] for name in _DFG_FIELDS})
 
 
 def _check_parameters(
@@ -831,7 +830,7 @@ def _check_parameters(
 ) -> None:
     # The stale-file check of load_dfg and import_dfg_image: every expected value
     # that is not None must equal the stored one, and the format version always.
-    expected = {"format": _FORMAT_VERSION, **expected}
+    expected = {"format": DFG_FORMAT_VERSION, **expected}
     stale = [
         f"  {key}: expected {value!r}, stored {stored.get(key)!r}"
         for key, value in expected.items()
@@ -980,11 +979,15 @@ def import_dfg_image(
         bias, scale = planes["bias"], planes["albedo"] - planes["bias"]
     else:
         scale, bias = planes["scale"], planes["bias"]
-    weights = _e_avg_weights(stored["size"], stored["sampling"], stored["n_dot_v_axis"])
+    weights = dfg_e_avg_weights(
+        size=stored["size"],
+        sampling=stored["sampling"],
+        n_dot_v_axis=stored["n_dot_v_axis"],
+    )
     e_avg = (scale + bias) @ weights
     sheen = planes.get("sheen") if stored["sheen"] else None
-    children = [
-        None if x is None else jnp.asarray(x, jnp.float32)
-        for x in (scale, bias, e_avg, sheen)
-    ]
-    return _unflatten_table(tuple(stored[name] for name in _TABLE_META), children)
+    children: dict[str, Any] = {
+        name: None if x is None else jnp.asarray(x, jnp.float32)
+        for name, x in zip(_DFG_ARRAYS, (scale, bias, e_avg, sheen), strict=True)
+    }
+    return DFGTable(**children, **{name: stored[name] for name in _DFG_FIELDS})

@@ -14,6 +14,7 @@ module's time.
 from __future__ import annotations
 
 import functools
+import json
 import math
 import os
 from pathlib import Path
@@ -230,6 +231,27 @@ def test_texel_placement() -> None:
     )
     np.testing.assert_allclose(centre.column_n_dot_v, u_centre**2, rtol=1e-15)
     np.testing.assert_allclose(linear.column_n_dot_v, u_edge, rtol=1e-15)
+    # The same positions without a table, for any layout.
+    for t in (edge, centre, linear):
+        layout = {"size": t.size, "sampling": t.sampling}
+        np.testing.assert_array_equal(
+            ibl.dfg_n_dot_v_nodes(**layout, n_dot_v_axis=t.n_dot_v_axis),
+            t.column_n_dot_v,
+        )
+        np.testing.assert_array_equal(
+            ibl.dfg_roughness_nodes(**layout), t.row_perceptual_roughness
+        )
+    u_5 = (np.arange(5) + 0.5) / 5
+    np.testing.assert_allclose(
+        ibl.dfg_n_dot_v_nodes(size=5, sampling="centre", n_dot_v_axis="linear"),
+        u_5,
+        rtol=1e-15,
+    )
+    np.testing.assert_allclose(
+        ibl.dfg_roughness_nodes(size=5, sampling="centre"),
+        lo + (1 - lo) * u_5,
+        rtol=1e-15,
+    )
     # A lookup exactly at a texel's position returns the texel.
     for t in (edge, centre, linear):
         pr = t.row_perceptual_roughness[-1]
@@ -260,10 +282,10 @@ def test_e_avg_is_the_integral_of_the_interpolant(texels: str, axis: str) -> Non
         np.testing.assert_allclose(float(e_avg[0]), want, atol=2e-6)
     # E = u, linear in the coordinate, is interpolated exactly with edge texels:
     # 2 int mu^2 dmu = 2/3 on the linear axis, 2 int sqrt(mu) mu dmu = 4/5 on sqrt.
-    w = brdf._dfg._e_avg_weights(8, "edge", axis)
+    w = ibl.dfg_e_avg_weights(size=8, sampling="edge", n_dot_v_axis=axis)
     want = 2 / 3 if axis == "linear" else 4 / 5
     np.testing.assert_allclose(w @ np.linspace(0, 1, 8), want, rtol=1e-14)
-    w = brdf._dfg._e_avg_weights(8, texels, axis)
+    w = ibl.dfg_e_avg_weights(size=8, sampling=texels, n_dot_v_axis=axis)
     np.testing.assert_allclose(w.sum(), 1.0, rtol=1e-14)
 
 
@@ -749,6 +771,16 @@ def test_stale_table_is_detected(small_table: ibl.DFGTable, tmp_path: Path) -> N
         ibl.load_dfg(path, num_samples=1024)
     with pytest.raises(ValueError, match="sampling: expected 'centre', stored 'edge'"):
         ibl.load_dfg(path, sampling="centre")
+    # A file of an older layout is stale whatever the options.
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files}
+    parameters = json.loads(str(arrays["parameters"]))
+    assert parameters["format"] == ibl.DFG_FORMAT_VERSION
+    parameters["format"] = ibl.DFG_FORMAT_VERSION - 1
+    arrays["parameters"] = np.array(json.dumps(parameters))
+    np.savez(tmp_path / "old.npz", **arrays)
+    with pytest.raises(ValueError, match=r"format: expected \d+, stored \d+"):
+        ibl.load_dfg(tmp_path / "old.npz")
     # cached_dfg_lut recomputes a stale file and replaces it.
     t = ibl.cached_dfg_lut(path, size=4, num_samples=16)
     assert t.size == 4

@@ -7,9 +7,12 @@ the lookups read it bilinearly, and the compensation terms of
 :func:`specular_albedo`, the albedo of the compensated specular lobe, are built on
 them. Tables are built by :func:`jaxpbr.ibl.dfg_lut`, which also documents them
 (their layout, estimators and accuracy); this module is their shared lower layer, so
-the BRDF uses a table without importing the integrators that build it. The lookups
-and compensation terms are each one jitted program (compiled once per input shape
-and dtype).
+the BRDF uses a table without importing the integrators that build it. The texel
+positions of a layout (:func:`dfg_roughness_nodes`, :func:`dfg_n_dot_v_nodes`), the
+weights of its ``E_avg`` (:func:`dfg_e_avg_weights`) and the version of its saved
+layout (:data:`DFG_FORMAT_VERSION`) are here for the builder and for the table files
+of :mod:`jaxpbr.io`. The lookups and compensation terms are each one jitted program
+(compiled once per input shape and dtype).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float
+from jaxtyping import Array, ArrayLike, Float, Float64
 
 from jaxpbr.brdf._terms import MIN_PERCEPTUAL_ROUGHNESS, MULTIPLE_SCATTERING_MODES
 
@@ -35,9 +38,10 @@ DFG_VISIBILITY: dict[str, str] = {
 }
 
 
-# Version of the saved-table layout; part of the stored parameters, so files of
-# an older layout are detected as stale.
-_FORMAT_VERSION = 3
+#: Version of the saved-table layout (:func:`jaxpbr.io.save_dfg`); part of
+#: :attr:`DFGTable.parameters`, so that files of an older layout are detected as
+#: stale.
+DFG_FORMAT_VERSION = 3
 
 # Below this energy loss 1 - E_avg the multiple-scattering lobe is set to zero:
 # 1e-6 is ~8 float32 ulps of 1, where 1 - E_avg is rounding noise, and a surface
@@ -116,18 +120,20 @@ class DFGTable:
     @property
     def column_n_dot_v(self) -> np.ndarray:
         """``n.v`` of each column (axis 1), float64, increasing from 0 to 1."""
-        return _n_dot_v_nodes(self.size, self.sampling, self.n_dot_v_axis)
+        return dfg_n_dot_v_nodes(
+            size=self.size, sampling=self.sampling, n_dot_v_axis=self.n_dot_v_axis
+        )
 
     @property
     def row_perceptual_roughness(self) -> np.ndarray:
         """Perceptual roughness of each row (axis 0), float64, increasing."""
-        return _roughness_nodes(self.size, self.sampling)
+        return dfg_roughness_nodes(size=self.size, sampling=self.sampling)
 
     @property
     def parameters(self) -> dict[str, Any]:
         """Everything the data depends on; stored beside it by :func:`save_dfg`."""
         return {
-            "format": _FORMAT_VERSION,
+            "format": DFG_FORMAT_VERSION,
             "size": self.size,
             "num_samples": self.num_samples,
             "visibility": self.visibility,
@@ -178,27 +184,72 @@ def _axis_nodes(size: int, texels: str) -> np.ndarray:
     return i / (size - 1) if texels == "edge" else (i + 0.5) / size
 
 
-def _roughness_nodes(size: int, texels: str) -> np.ndarray:
-    # float64 perceptual roughness of the rows: the coordinate spans
-    # [MIN_PERCEPTUAL_ROUGHNESS, 1], below which brdf clamps (the same lobe).
+def dfg_roughness_nodes(*, size: int, sampling: str) -> Float64[np.ndarray, " size"]:
+    r"""Perceptual roughness of the rows (axis 0) of a table layout, increasing.
+
+    .. math:: r_j = r_{min} + (1 - r_{min})\,x_j, \qquad x_j = \frac{j}{S - 1}
+       \ (\texttt{"edge"})\ \text{or}\ \frac{j + 1/2}{S}\ (\texttt{"centre"}),
+
+    with :math:`r_{min}` = :data:`jaxpbr.brdf.MIN_PERCEPTUAL_ROUGHNESS`, below which
+    the BRDF clamps (the same lobe, so no row is spent there). What
+    :attr:`DFGTable.row_perceptual_roughness` returns for a table, and the rows
+    :func:`dfg_lut` evaluates.
+
+    Args:
+        size: Texels per axis ``S`` (``>= 2``).
+        sampling: Texel placement, one of :data:`DFG_SAMPLING`.
+
+    Returns:
+        The ``S`` roughnesses, float64.
+
+    Examples:
+        >>> dfg_roughness_nodes(size=3, sampling="edge").round(4).tolist()
+        [0.045, 0.5225, 1.0]
+    """
     lo = MIN_PERCEPTUAL_ROUGHNESS
-    return lo + (1.0 - lo) * _axis_nodes(size, texels)
+    return lo + (1.0 - lo) * _axis_nodes(size, sampling)
 
 
 def _row(perceptual_roughness: Array) -> Array:
-    # The row coordinate of a perceptual roughness (inverse of _roughness_nodes).
+    # The row coordinate of a perceptual roughness (inverse of dfg_roughness_nodes).
     lo = MIN_PERCEPTUAL_ROUGHNESS
     return (jnp.clip(perceptual_roughness, lo, 1.0) - lo) / (1.0 - lo)
 
 
-def _n_dot_v_nodes(size: int, texels: str, axis: str) -> np.ndarray:
-    # float64 n.v of the columns: the coordinate u, or u^2 (DFG_N_DOT_V_AXES).
-    u = _axis_nodes(size, texels)
-    return u * u if axis == "sqrt" else u
+def dfg_n_dot_v_nodes(
+    *, size: int, sampling: str, n_dot_v_axis: str
+) -> Float64[np.ndarray, " size"]:
+    r"""``n.v`` of the columns (axis 1) of a table layout, increasing from 0 to 1.
+
+    .. math:: \mu_i = u_i^2\ (\texttt{"sqrt"})\ \text{or}\ u_i\
+       (\texttt{"linear"}), \qquad u_i = \frac{i}{S - 1}\ (\texttt{"edge"})\
+       \text{or}\ \frac{i + 1/2}{S}\ (\texttt{"centre"}).
+
+    What :attr:`DFGTable.column_n_dot_v` returns for a table, and the columns
+    :func:`dfg_lut` evaluates.
+
+    Args:
+        size: Texels per axis ``S`` (``>= 2``).
+        sampling: Texel placement, one of :data:`DFG_SAMPLING`.
+        n_dot_v_axis: Column coordinate, one of :data:`DFG_N_DOT_V_AXES`.
+
+    Returns:
+        The ``S`` cosines, float64.
+
+    Examples:
+        >>> dfg_n_dot_v_nodes(size=3, sampling="edge", n_dot_v_axis="sqrt").tolist()
+        [0.0, 0.25, 1.0]
+    """
+    u = _axis_nodes(size, sampling)
+    return u * u if n_dot_v_axis == "sqrt" else u
 
 
-def _e_avg_weights(size: int, texels: str, axis: str) -> np.ndarray:
+def dfg_e_avg_weights(
+    *, size: int, sampling: str, n_dot_v_axis: str
+) -> Float64[np.ndarray, " size"]:
     r"""Weights ``w`` with ``sum_i w_i E_i = 2 \int_0^1 E(mu) mu dmu`` exactly.
+
+    .. math:: E_{avg} = 2\int_0^1 E(\mu)\,\mu\,d\mu = \sum_i w_i E_i
 
     ``E`` is the interpolant that the lookups read: linear in the coordinate
     ``u`` between the nodes ``u_i`` and constant beyond the first and last
@@ -206,10 +257,26 @@ def _e_avg_weights(size: int, texels: str, axis: str) -> np.ndarray:
     segment from ``u_i`` of width ``h`` contributes :math:`2\int_0^1 (E_i (1 - t) +
     E_{i+1} t)\,\mu\,\mu'\,h\,dt`, a polynomial of degree ``2p`` in ``t``
     integrated exactly by 3-point Gauss-Legendre; the constant ends add
-    :math:`E_0 \mu_0^2` and :math:`E_{n-1} (1 - \mu_{n-1}^2)`.
+    :math:`E_0 \mu_0^2` and :math:`E_{n-1} (1 - \mu_{n-1}^2)`. How
+    :func:`dfg_lut` (and :func:`import_dfg_image`) compute :attr:`DFGTable.e_avg`
+    from a row of ``E = scale + bias``.
+
+    Args:
+        size: Texels per axis ``S`` (``>= 2``).
+        sampling: Texel placement, one of :data:`DFG_SAMPLING`.
+        n_dot_v_axis: Column coordinate, one of :data:`DFG_N_DOT_V_AXES`.
+
+    Returns:
+        The ``S`` weights, float64; they sum to 1 (a constant ``E`` is its own
+        average).
+
+    Examples:
+        >>> w = dfg_e_avg_weights(size=8, sampling="edge", n_dot_v_axis="sqrt")
+        >>> round(float(w.sum()), 12)
+        1.0
     """
-    u = _axis_nodes(size, texels)
-    power = 2 if axis == "sqrt" else 1
+    u = _axis_nodes(size, sampling)
+    power = 2 if n_dot_v_axis == "sqrt" else 1
     nodes, gl_weights = np.polynomial.legendre.leggauss(3)
     t, gl_weights = (nodes + 1.0) / 2.0, gl_weights / 2.0
     h = np.diff(u)[:, None]

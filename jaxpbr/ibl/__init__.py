@@ -44,9 +44,13 @@ Where things are (each module derives its estimators in its docstring):
 # files (defined in io), then environment lighting and the references (the order of
 # the module list above).
 from jaxpbr.brdf._dfg import (
+    DFG_FORMAT_VERSION,
     DFG_VISIBILITY,
     DFGTable,
     average_fresnel_schlick,
+    dfg_e_avg_weights,
+    dfg_n_dot_v_nodes,
+    dfg_roughness_nodes,
     energy_compensation_filament,
     kulla_conty_lobe,
     lookup_albedo,
@@ -113,6 +117,7 @@ from jaxpbr.ibl._reference import (
 
 __all__ = [
     "ALBEDO_SAMPLERS",
+    "DFG_FORMAT_VERSION",
     "DFG_IMAGE_LAYOUTS",
     "DFG_N_DOT_V_AXES",
     "DFG_SAMPLING",
@@ -126,8 +131,11 @@ __all__ = [
     "albedo_quadrature",
     "average_fresnel_schlick",
     "cached_dfg_lut",
+    "dfg_e_avg_weights",
     "dfg_lut",
+    "dfg_n_dot_v_nodes",
     "dfg_reference",
+    "dfg_roughness_nodes",
     "directional_albedo",
     "energy_compensation_filament",
     "export_dfg_image",

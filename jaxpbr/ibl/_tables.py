@@ -86,10 +86,9 @@ from jaxpbr import brdf, sampling
 from jaxpbr.brdf._dfg import (
     DFG_VISIBILITY,
     DFGTable,
-    _e_avg_weights,
-    _n_dot_v_nodes,
-    _roughness_nodes,
-    _unflatten_table,
+    dfg_e_avg_weights,
+    dfg_n_dot_v_nodes,
+    dfg_roughness_nodes,
 )
 from jaxpbr.ibl._common import _choose
 from jaxpbr.io import load_dfg, save_dfg
@@ -244,8 +243,11 @@ def _build_dfg(
 ) -> DFGTable:
     # The points are an argument, not computed here: as a jit constant, XLA
     # folds them into every fusion and the build runs 4x slower (measured).
-    nodes = jnp.asarray(_roughness_nodes(size, texels), dtype)
-    mus = jnp.asarray(_n_dot_v_nodes(size, texels, n_dot_v_axis), dtype)
+    nodes = jnp.asarray(dfg_roughness_nodes(size=size, sampling=texels), dtype)
+    mus = jnp.asarray(
+        dfg_n_dot_v_nodes(size=size, sampling=texels, n_dot_v_axis=n_dot_v_axis),
+        dtype,
+    )
     alpha = brdf.perceptual_roughness_to_alpha(nodes)
 
     # Row by row (lax.map, _ROWS_PER_STEP rows at a time): XLA's CPU reduction
@@ -272,7 +274,10 @@ def _build_dfg(
         )
 
     scale, bias = by_rows(ggx_rows, alpha)
-    weights = jnp.asarray(_e_avg_weights(size, texels, n_dot_v_axis), dtype)
+    weights = jnp.asarray(
+        dfg_e_avg_weights(size=size, sampling=texels, n_dot_v_axis=n_dot_v_axis),
+        dtype,
+    )
     e_avg = jnp.sum((scale + bias) * weights[None, :], axis=-1)
     sheen_table = None
     if sheen:
@@ -284,9 +289,16 @@ def _build_dfg(
             return _sheen_albedo(mu, jnp.broadcast_to(a[:, None], (rows, size)), points)
 
         sheen_table = by_rows(sheen_rows, sheen_alpha)
-    return _unflatten_table(
-        (num_samples, visibility, texels, sequence, n_dot_v_axis),
-        [scale, bias, e_avg, sheen_table],
+    return DFGTable(
+        scale=scale,
+        bias=bias,
+        e_avg=e_avg,
+        sheen=sheen_table,
+        num_samples=num_samples,
+        visibility=visibility,
+        sampling=texels,
+        sequence=sequence,
+        n_dot_v_axis=n_dot_v_axis,
     )
 
 
