@@ -10,7 +10,7 @@ dark ground and a 0.5-degree sun of radiance 5000), with a printed note. Cases:
   ``ibl.prefilter_specular(faces, size=128, num_samples=64)``: the full chain of
   8 levels (128 .. 1) with 64 filtered-importance-sampled GGX samples per texel
   of levels 1 and up (Krivanek and Colbert 2008; the estimator is derived in
-  ``jaxpbr/ibl.py``);
+  ``jaxpbr/ibl/_prefilter.py``);
 * ``numpy-prefilter``: a vectorised float32 NumPy implementation of the same
   estimator in this file (the same Hammersley set mapped to GGX half vectors, the
   same per-level roughness ``mip_to_roughness(m)``, the same FIS level
