@@ -45,8 +45,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxpbr import io
-
 __all__ = [
     "COLOR_SPACES",
     "SRGB_DECODE_THRESHOLD",
@@ -250,7 +248,7 @@ def _check_space(name: str) -> None:
 # The to-XYZ matrices of every space but "xyz", as colour-science computes them
 # (below), stored with full float64 precision: reading them takes microseconds,
 # importing colour-science about a second, on every first conversion of a process.
-# Remade by `python -c "from jaxpbr import color; color._write_matrix_table()"`;
+# Remade by `python scripts/write_color_matrices.py`;
 # tests/test_color_table.py checks that the file equals colour-science's
 # matrices bit for bit.
 _MATRIX_TABLE = Path(__file__).resolve().parent / "data" / "color_matrices.json"
@@ -273,23 +271,6 @@ def _colour_science_to_xyz(space: str) -> np.ndarray:
         )
         matrix = np.asarray(cat, dtype=np.float64) @ matrix
     return matrix
-
-
-def _write_matrix_table(path: Path = _MATRIX_TABLE) -> Path:
-    """Writes colour-science's to-XYZ matrices of :data:`COLOR_SPACES` as JSON."""
-    import colour
-
-    table = {
-        "source": f"colour-science {colour.__version__}",
-        "to_xyz": {
-            space: _colour_science_to_xyz(space).tolist()
-            for space in sorted(COLOR_SPACES)
-            if space != "xyz"
-        },
-    }
-    text = json.dumps(table, indent=1, sort_keys=True) + "\n"
-    io._atomic_write_bytes(path, text.encode())
-    return path
 
 
 @functools.cache

@@ -54,6 +54,7 @@ from jaxpbr.raster.camera import rigid_transform as rigid_transform
 from jaxpbr.raster.camera import transform_points as transform_points
 from jaxpbr.raster.clip import ClippedTriangles as ClippedTriangles
 from jaxpbr.raster.clip import clip_near_plane as clip_near_plane
+from jaxpbr.raster.clip import clip_near_plane_indexed as clip_near_plane_indexed
 from jaxpbr.raster.gbuffer import GBuffer as GBuffer
 from jaxpbr.raster.gbuffer import build_gbuffer as build_gbuffer
 from jaxpbr.raster.interpolation import Interpolated as Interpolated
@@ -72,6 +73,7 @@ __all__ = [
     "axis_angle_matrix",
     "build_gbuffer",
     "clip_near_plane",
+    "clip_near_plane_indexed",
     "icosphere",
     "interpolate",
     "look_at",

@@ -51,7 +51,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxpbr._math import register_pytree
 
-__all__ = ["ClippedTriangles", "clip_near_plane"]
+__all__ = ["ClippedTriangles", "clip_near_plane", "clip_near_plane_indexed"]
 
 
 @register_pytree
@@ -196,18 +196,45 @@ def clip_near_plane(
     )
 
 
-def _clip_indexed(clip: Array, tris: Array) -> tuple[Array, Array, Array]:
-    """Near-plane clipping as indices, for the rasteriser (one view, unbatched).
+def clip_near_plane_indexed(
+    clip_positions: Float[ArrayLike, "num_vertices 4"],
+    triangles: Int[ArrayLike, "num_triangles 3"],
+) -> tuple[Float[Array, "_ 4"], Int[Array, "_ 3"], Bool[Array, " _"]]:
+    """Near-plane clipping as vertex indices: :func:`clip_near_plane` for a mesh.
 
-    The same cases as :func:`clip_near_plane`, but output triangle vertices are
-    indices into ``[clip; new]`` where ``new`` (2T, 4) holds, for triangle ``t``,
-    the plane points of its edges AB (row ``t``) and AC (row ``T + t``): unclipped
-    triangles keep their original vertex indices, so shared vertices stay shared.
+    The same cases as :func:`clip_near_plane` (one view, unbatched), but output
+    triangle vertices are indices into ``[clip_positions; new]``, where ``new``
+    holds, for triangle ``t``, the plane points of its edges AB (row ``t``) and AC
+    (row ``T + t``): unclipped triangles keep their original vertex indices, so
+    shared vertices stay shared (and equal floats, which keeps a mesh watertight).
+    :func:`jaxpbr.raster.rasterize` clips with it.
+
+    Args:
+        clip_positions: Clip-space vertex positions :math:`(x, y, z, w)`.
+        triangles: Vertex indices of each triangle, int32, in
+            ``[0, num_vertices)``.
 
     Returns:
-        ``new`` (2T, 4), output vertex indices (2T, 3) into ``V + 2T`` rows, and
-        validity (2T,).
+        ``(new, indices, valid)``: the ``2T`` new vertices (rows of ``new`` that
+        no valid triangle uses are arbitrary), output triangle vertex indices
+        (``2T``, 3) into the ``num_vertices + 2T`` rows of ``[clip_positions;
+        new]``, and whether each output triangle exists.
+
+    Gradient contract:
+        As :func:`clip_near_plane`: the new vertices are differentiable in the
+        clip positions; indices and validity are discrete.
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> c = jnp.array([[0.0, 0.0, -2.0, 1.0], [1.0, 0.0, 0.0, 1.0],
+        ...                [0.0, 1.0, 0.0, 1.0], [1.0, 1.0, 0.0, 1.0]])
+        >>> new, idx, valid = clip_near_plane_indexed(
+        ...     c, jnp.array([[1, 2, 3], [0, 1, 2]], jnp.int32))
+        >>> idx[0].tolist(), valid.tolist()  # the first triangle keeps its indices
+        ([1, 2, 3], [True, True, False, True])
     """
+    clip = jnp.asarray(clip_positions)
+    tris = jnp.asarray(triangles)
     num_v = clip.shape[0]
     num = tris.shape[0]
     g = [tris[:, k] for k in range(3)]

@@ -88,7 +88,7 @@ from jaxpbr._math import (
     normalize_homogeneous,
     register_pytree,
 )
-from jaxpbr.raster.clip import _clip_indexed
+from jaxpbr.raster.clip import clip_near_plane_indexed
 
 __all__ = ["Visibility", "rasterize"]
 
@@ -215,10 +215,10 @@ def _setup(
 
     Clipped triangles ``t`` and ``T + t`` are the two parts of triangle ``t``;
     their vertices index the original vertices and the 2T new ones on the near
-    plane (see ``clip._clip_indexed``), so shared vertices stay shared.
+    plane (see ``clip_near_plane_indexed``), so shared vertices stay shared.
     """
     clip = jax.lax.stop_gradient(clip)
-    new, sub, valid = _clip_indexed(clip, tris)
+    new, sub, valid = clip_near_plane_indexed(clip, tris)
     # A triangle with an index outside [0, V) or a non-finite vertex is not drawn
     # (see rasterize).
     in_range = jnp.all((tris >= 0) & (tris < clip.shape[0]), axis=-1)
