@@ -7,8 +7,9 @@ applied per axis); the second derivatives of the test function along the map's
 parameters are measured in float64 by finite differences on a fine grid. The cube
 map's copied border texels add at most (their measured displacement) x max|grad g|.
 Monte Carlo checks use the exact variance of the estimator (computed from the
-texel tables) and MONTE_CARLO_SIGMAS standard errors; chi-square tests follow
-tests/test_sampling.py (pool bins below 5 expected, significance 1e-3). All keys
+texel tables) and MONTE_CARLO_SIGMAS standard errors; chi-square tests use the
+suite's one test, tests/_chi_square.py (pool bins below 5 expected, significance
+1e-3). All keys
 are fixed. Calls go through ``jax.jit`` (eager dispatch would compile every
 primitive again per shape).
 """
@@ -25,7 +26,7 @@ import jax.numpy as jnp
 import jaxtyping
 import numpy as np
 import pytest
-import scipy.stats
+from _chi_square import CHI2_NUM_SAMPLES, assert_chi2
 from _shared_data import HDR_MAPS, hdr_map_params
 from _tolerances import atol, monte_carlo_atol, rtol
 from jax.test_util import check_grads
@@ -40,9 +41,6 @@ _SAMPLED_MAPS = sorted(
     key=lambda p: p.stat().st_size,
 )[:1]
 
-CHI2_MIN_EXPECTED = 5.0
-CHI2_SIGNIFICANCE = 1e-3
-CHI2_NUM_SAMPLES = 200_000
 MC_NUM_SAMPLES = 100_000
 
 # Rounding slack added to a derived interpolation bound: a few dozen float32 ulps of
@@ -203,30 +201,6 @@ def equirect_image(height: int, dtype: type = np.float32) -> jax.Array:
 
 def cube_faces(size: int, dtype: type = np.float32) -> jax.Array:
     return jnp.asarray(smooth(envmap._np_cube_directions(size)), dtype)
-
-
-def chi2_pvalue(observed: np.ndarray, expected: np.ndarray) -> float:
-    """Pearson's chi-square p-value, pooling sparse bins (as test_sampling.py)."""
-    observed = observed.ravel()
-    expected = expected.ravel()
-    impossible = (expected == 0) & (observed > 0)
-    assert not impossible.any(), f"{observed[impossible].sum()} samples in empty bins"
-    order = np.argsort(expected)
-    statistic, dof = 0.0, 0
-    pooled_e = pooled_o = 0.0
-    for e, o in zip(expected[order], observed[order], strict=True):
-        if e == 0:
-            continue
-        if e < CHI2_MIN_EXPECTED or 0 < pooled_e < CHI2_MIN_EXPECTED:
-            pooled_e += e
-            pooled_o += o
-        else:
-            statistic += (o - e) ** 2 / e
-            dof += 1
-    if pooled_e > 0:
-        statistic += (pooled_o - pooled_e) ** 2 / pooled_e
-        dof += 1
-    return float(scipy.stats.chi2.sf(statistic, dof - 1))
 
 
 def texel_of(directions: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -423,13 +397,12 @@ def test_solid_angles_agree_with_monte_carlo() -> None:
     idx += np.minimum((s * size).astype(int), size - 1)
     observed = np.bincount(idx, minlength=6 * size * size)
     omega = np.asarray(envmap.cube_texel_solid_angles(size), np.float64)
-    p_cube = chi2_pvalue(observed, len(d) * omega.ravel() / (4 * math.pi))
+    assert_chi2(observed, len(d) * omega.ravel() / (4 * math.pi))
     height = 4
     row, col = texel_of(d, height)
     observed = np.bincount(row * 2 * height + col, minlength=2 * height * height)
     omega = np.asarray(envmap.equirect_texel_solid_angles(height), np.float64)
-    p_equi = chi2_pvalue(observed, len(d) * omega.ravel() / (4 * math.pi))
-    assert p_cube > CHI2_SIGNIFICANCE and p_equi > CHI2_SIGNIFICANCE, (p_cube, p_equi)
+    assert_chi2(observed, len(d) * omega.ravel() / (4 * math.pi))
 
 
 # --------------------------------------------------------------------------------
@@ -730,8 +703,7 @@ def test_chi2_sample_environment() -> None:
     expected = CHI2_NUM_SAMPLES * _bin_probabilities(
         np.asarray(dist.pdf, np.float64), theta_edges, phi_edges
     )
-    p = chi2_pvalue(observed, expected)
-    assert p > CHI2_SIGNIFICANCE, p
+    assert_chi2(observed, expected)
 
 
 def _exact_integral_and_std(
@@ -809,10 +781,7 @@ def test_black_environment_samples_uniformly() -> None:
     row, col = texel_of(np.asarray(d), 4)
     observed = np.bincount(row * 8 + col, minlength=32)
     omega = np.asarray(envmap.equirect_texel_solid_angles(4, dtype=jnp.float64)).ravel()
-    assert (
-        chi2_pvalue(observed, CHI2_NUM_SAMPLES * omega / (4 * math.pi))
-        > CHI2_SIGNIFICANCE
-    )
+    assert_chi2(observed, CHI2_NUM_SAMPLES * omega / (4 * math.pi))
 
 
 def test_sampling_dtype_jit_and_batch_shapes(
@@ -994,8 +963,7 @@ def test_sampling_a_real_environment(path: Path) -> None:
     omega = np.asarray(envmap.equirect_texel_solid_angles(height, dtype=jnp.float64))
     mass = np.asarray(dist.pdf, np.float64) * omega
     expected = mass.reshape(16, blocks, 32, blocks).sum(axis=(1, 3)) * CHI2_NUM_SAMPLES
-    p = chi2_pvalue(observed, expected)
-    assert p > CHI2_SIGNIFICANCE, p
+    assert_chi2(observed, expected.ravel())
 
 
 def test_load_environment_errors(tmp_path: Path) -> None:

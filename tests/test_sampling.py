@@ -1,10 +1,11 @@
 """Tests of jaxpbr.sampling: sequences, samplers, pdfs and frames (STYLE.md section 7).
 
-The samplers are checked the way Mitsuba checks its own: directions are binned on a
-(theta, phi) grid, the expected count of every bin is the float64 Gauss-Legendre
-integral of the sampler's stated pdf over the bin, bins with an expected count
-below five are pooled, and Pearson's chi-square statistic must not reject the pdf
-at significance 1e-3. All keys are fixed, so every run draws the same samples.
+The samplers are checked the way Mitsuba checks its own, with the suite's one
+chi-square test (``tests/_chi_square.py``): directions are binned on a (theta, phi)
+grid, the expected count of every bin is the float64 Gauss-Legendre integral of the
+sampler's stated pdf over the bin, bins with an expected count below five are
+pooled, and Pearson's chi-square statistic must not reject the pdf at significance
+1e-3. All keys are fixed, so every run draws the same samples.
 
 Most calls go through ``J``, which runs the jaxpbr function under ``jax.jit``: eager
 dispatch compiles every primitive again for each new shape (~1 s per call on the
@@ -24,6 +25,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.stats
+from _chi_square import (
+    CHI2_NUM_SAMPLES,
+    CHI2_THETA_BINS,
+    assert_sphere_sampler_chi2,
+    sphere_bin_probabilities,
+    theta_edges_equal_solid_angle,
+    theta_edges_ggx,
+)
 from _tolerances import atol, rtol
 from jax.test_util import check_grads
 
@@ -33,24 +42,6 @@ from jaxpbr import brdf, sampling
 # Named constants
 # --------------------------------------------------------------------------------
 
-# Samples per chi-square test: with 16 x 32 bins the typical expected count is
-# ~400, so a test detects a pdf error of a few percent in a handful of bins.
-CHI2_NUM_SAMPLES = 200_000
-CHI2_THETA_BINS = 16
-CHI2_PHI_BINS = 32
-# Pearson's statistic is chi-square distributed only when every expected count is
-# at least ~5 (the usual rule, and Mitsuba's min_exp_frequency); smaller bins are
-# pooled into one.
-CHI2_MIN_EXPECTED = 5.0
-# A correct sampler fails one fixed-key test with probability 1e-3 (Mitsuba's
-# significance level before its Sidak correction).
-CHI2_SIGNIFICANCE = 1e-3
-
-# Gauss-Legendre nodes per bin and axis for the expected counts. A relative error e
-# in a bin of expected count E adds about E e^2 to the statistic, so e ~ 1e-2 would
-# already be harmless (400 * 1e-4 = 0.04 per bin). Eight nodes reach ~1e-9 on the
-# smooth pdfs and ~1e-5 on the VNDF, whose kink along v.h = 0 crosses bins.
-QUAD_ORDER = 8
 # The pdf of reflected directions also jumps (to zero where the half vector crosses
 # the horizon, a curve across the l bins); eight nodes then err by up to ~5e-3 of
 # the total, which the chi-square test does see at grazing incidence (p = 4e-19),
@@ -82,8 +73,6 @@ DISCREPANCY_RANDOM_SETS = 16
 # Kronecker lattice, not a net), random sets 0.049-0.10 (median 0.074).
 DISCREPANCY_FACTOR = 2.0
 
-HEMISPHERE = math.pi / 2
-
 # --------------------------------------------------------------------------------
 # Jitted access to the module under test
 # --------------------------------------------------------------------------------
@@ -111,95 +100,8 @@ J = _Jitted()
 
 
 # --------------------------------------------------------------------------------
-# Chi-square machinery
+# Samplers' pdfs and inputs for the chi-square tests (tests/_chi_square.py)
 # --------------------------------------------------------------------------------
-
-
-def spherical(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    theta, phi = np.broadcast_arrays(theta, phi)
-    return np.stack(
-        [np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)],
-        axis=-1,
-    )
-
-
-def theta_edges_cosine_uniform(
-    num_bins: int, *, theta_max: float = HEMISPHERE
-) -> np.ndarray:
-    """Bins of equal solid angle in theta over [0, theta_max]."""
-    cos_max = math.cos(theta_max)
-    return np.arccos(1.0 - (1.0 - cos_max) * np.linspace(0.0, 1.0, num_bins + 1))
-
-
-def theta_edges_ggx(alpha: float, num_bins: int) -> np.ndarray:
-    """Bins of equal GGX-NDF mass: tan^2 theta = alpha^2 xi / (1 - xi), xi = k/K."""
-    xi = np.linspace(0.0, 1.0, num_bins + 1)[:-1]
-    edges = np.arctan(alpha * np.sqrt(xi / (1.0 - xi)))
-    return np.append(edges, HEMISPHERE)
-
-
-PHI_EDGES = np.linspace(0.0, 2.0 * math.pi, CHI2_PHI_BINS + 1)
-
-
-def bin_probabilities(
-    pdf: Callable[[np.ndarray], np.ndarray],
-    theta_edges: np.ndarray,
-    phi_edges: np.ndarray = PHI_EDGES,
-    *,
-    order: int = QUAD_ORDER,
-) -> np.ndarray:
-    """Integral of a solid-angle pdf over each (theta, phi) bin, float64.
-
-    d omega = sin(theta) d theta d phi, with a tensor Gauss-Legendre rule per bin.
-    """
-    x, w = np.polynomial.legendre.leggauss(order)
-    t0, t1 = theta_edges[:-1, None], theta_edges[1:, None]
-    theta = 0.5 * (t0 + t1) + 0.5 * (t1 - t0) * x
-    w_theta = 0.5 * (t1 - t0) * w * np.sin(theta)
-    p0, p1 = phi_edges[:-1, None], phi_edges[1:, None]
-    phi = 0.5 * (p0 + p1) + 0.5 * (p1 - p0) * x
-    w_phi = 0.5 * (p1 - p0) * w
-    values = pdf(spherical(theta[:, :, None, None], phi[None, None, :, :]))
-    return np.einsum("aibj,ai,bj->ab", values, w_theta, w_phi)
-
-
-def histogram(
-    directions: jax.Array, theta_edges: np.ndarray, phi_edges: np.ndarray = PHI_EDGES
-) -> np.ndarray:
-    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    theta = np.arccos(np.clip(d[:, 2], -1.0, 1.0))
-    phi = np.mod(np.arctan2(d[:, 1], d[:, 0]), 2.0 * math.pi)
-    counts, _, _ = np.histogram2d(theta, phi, bins=[theta_edges, phi_edges])
-    return counts
-
-
-def chi2_pvalue(observed: np.ndarray, expected: np.ndarray) -> float:
-    """Pearson's chi-square p-value, pooling sparse bins as Mitsuba's test does."""
-    observed = observed.ravel()
-    expected = expected.ravel()
-    impossible = (expected == 0) & (observed > 0)
-    assert not impossible.any(), (
-        f"{int(observed[impossible].sum())} samples in bins of zero probability"
-    )
-    order = np.argsort(expected)
-    statistic = 0.0
-    dof = 0
-    pooled_expected = pooled_observed = 0.0
-    for e, o in zip(expected[order], observed[order], strict=True):
-        if e == 0:
-            continue
-        if e < CHI2_MIN_EXPECTED or 0 < pooled_expected < CHI2_MIN_EXPECTED:
-            pooled_expected += e
-            pooled_observed += o
-        else:
-            statistic += (o - e) ** 2 / e
-            dof += 1
-    if pooled_expected > 0:
-        statistic += (pooled_observed - pooled_expected) ** 2 / pooled_expected
-        dof += 1
-    # The counts sum to the number of samples: one degree of freedom fewer.
-    return float(scipy.stats.chi2.sf(statistic, dof - 1))
 
 
 def float64_pdf(
@@ -213,23 +115,6 @@ def float64_pdf(
             return np.asarray(jitted(jnp.asarray(directions, jnp.float64)))
 
     return pdf
-
-
-def assert_chi2(
-    samples: jax.Array,
-    pdf: Callable[[np.ndarray], np.ndarray],
-    theta_edges: np.ndarray,
-    *,
-    order: int = QUAD_ORDER,
-) -> None:
-    num = samples.reshape(-1, 3).shape[0]
-    assert bool(jnp.isfinite(samples).all())
-    observed = histogram(samples, theta_edges)
-    # Samples outside the binned theta range would have probability zero there.
-    assert observed.sum() == num, f"{num - observed.sum()} samples outside the range"
-    expected = num * bin_probabilities(pdf, theta_edges, order=order)
-    p = chi2_pvalue(observed, expected)
-    assert p > CHI2_SIGNIFICANCE, f"chi-square rejects the pdf: p = {p:.3g}"
 
 
 def uniform(seed: int, num: int = CHI2_NUM_SAMPLES) -> jax.Array:
@@ -261,31 +146,31 @@ def random_unit_vectors(seed: int, num: int, *, upper: bool) -> np.ndarray:
 
 def test_chi2_uniform_sphere() -> None:
     samples = J.sample_uniform_sphere(uniform(1))
-    edges = theta_edges_cosine_uniform(CHI2_THETA_BINS, theta_max=math.pi)
+    edges = theta_edges_equal_solid_angle(CHI2_THETA_BINS, theta_max=math.pi)
     pdf = float64_pdf(lambda d: sampling.pdf_uniform_sphere(d[..., 2]))
-    assert_chi2(samples, pdf, edges)
+    assert_sphere_sampler_chi2(samples, pdf, edges)
 
 
 def test_chi2_uniform_hemisphere() -> None:
     samples = J.sample_uniform_hemisphere(uniform(2))
     assert bool((samples[..., 2] > 0).all())
-    edges = theta_edges_cosine_uniform(CHI2_THETA_BINS)
+    edges = theta_edges_equal_solid_angle(CHI2_THETA_BINS)
     pdf = float64_pdf(lambda d: sampling.pdf_uniform_hemisphere(d[..., 2]))
-    assert_chi2(samples, pdf, edges)
+    assert_sphere_sampler_chi2(samples, pdf, edges)
 
 
 def test_chi2_cosine_hemisphere() -> None:
     samples = J.sample_cosine_hemisphere(uniform(3))
     # alpha = 1 GGX bins are the equal-mass bins of the cosine pdf (sin^2 = k/K).
     pdf = float64_pdf(lambda d: sampling.pdf_cosine_hemisphere(d[..., 2]))
-    assert_chi2(samples, pdf, theta_edges_ggx(1.0, CHI2_THETA_BINS))
+    assert_sphere_sampler_chi2(samples, pdf, theta_edges_ggx(1.0, CHI2_THETA_BINS))
 
 
 @pytest.mark.parametrize("alpha", [0.1, 0.5, 1.0])
 def test_chi2_ggx_ndf(alpha: float) -> None:
     samples = J.sample_ggx_ndf(uniform(4), alpha)
     pdf = float64_pdf(lambda d: sampling.pdf_ggx_ndf(d[..., 2], alpha))
-    assert_chi2(samples, pdf, theta_edges_ggx(alpha, CHI2_THETA_BINS))
+    assert_sphere_sampler_chi2(samples, pdf, theta_edges_ggx(alpha, CHI2_THETA_BINS))
 
 
 def test_chi2_ggx_ndf_anisotropic() -> None:
@@ -293,7 +178,7 @@ def test_chi2_ggx_ndf_anisotropic() -> None:
     samples = J.sample_ggx_ndf_anisotropic(uniform(5), alpha_x, alpha_y)
     pdf = float64_pdf(lambda d: sampling.pdf_ggx_ndf_anisotropic(d, alpha_x, alpha_y))
     edges = theta_edges_ggx(math.sqrt(alpha_x * alpha_y), CHI2_THETA_BINS)
-    assert_chi2(samples, pdf, edges)
+    assert_sphere_sampler_chi2(samples, pdf, edges)
 
 
 # (alpha_x, alpha_y, n.v, phi_v): normal, oblique and grazing incidence, a wide and
@@ -325,7 +210,7 @@ def test_chi2_ggx_vndf(
     v = view(n_dot_v, phi_v)
     h = J.sample_ggx_vndf(uniform(6), jnp.asarray(v, jnp.float32), alpha_x, alpha_y)
     edges = theta_edges_ggx(math.sqrt(alpha_x * alpha_y), CHI2_THETA_BINS)
-    assert_chi2(h, vndf_pdf(v, alpha_x, alpha_y), edges)
+    assert_sphere_sampler_chi2(h, vndf_pdf(v, alpha_x, alpha_y), edges)
 
 
 def reflected_pdf(
@@ -361,9 +246,9 @@ def test_chi2_reflected_direction(
     v32 = jnp.asarray(v, jnp.float32)
     h = J.sample_ggx_vndf(uniform(7), v32, alpha_x, alpha_y)
     l = J.reflect(v32, h)
-    edges = theta_edges_cosine_uniform(CHI2_THETA_BINS, theta_max=math.pi)
+    edges = theta_edges_equal_solid_angle(CHI2_THETA_BINS, theta_max=math.pi)
     pdf = reflected_pdf(v, alpha_x, alpha_y)
-    assert_chi2(l, pdf, edges, order=QUAD_ORDER_REFLECTED)
+    assert_sphere_sampler_chi2(l, pdf, edges, order=QUAD_ORDER_REFLECTED)
 
 
 # --------------------------------------------------------------------------------
@@ -372,7 +257,9 @@ def test_chi2_reflected_direction(
 
 
 def integral(pdf: Callable[[np.ndarray], np.ndarray], theta_edges: np.ndarray) -> float:
-    return float(bin_probabilities(pdf, theta_edges, order=QUAD_ORDER_FINE).sum())
+    return float(
+        sphere_bin_probabilities(pdf, theta_edges, order=QUAD_ORDER_FINE).sum()
+    )
 
 
 @pytest.mark.parametrize(
@@ -389,7 +276,7 @@ def test_sphere_and_hemisphere_pdfs_integrate_to_one(
 ) -> None:
     # Over the whole sphere: the hemisphere pdfs must vanish below the horizon.
     # Bins of equal solid angle put a bin edge on the horizon, where they jump.
-    edges = theta_edges_cosine_uniform(CHI2_THETA_BINS, theta_max=math.pi)
+    edges = theta_edges_equal_solid_angle(CHI2_THETA_BINS, theta_max=math.pi)
     total = integral(float64_pdf(lambda d: pdf(d[..., 2])), edges)
     assert abs(total - 1.0) < QUAD_SMOOTH_ATOL, total
 
@@ -421,7 +308,7 @@ def test_ggx_vndf_pdf_integrates_to_one(
 def test_reflected_pdf_integrates_to_one() -> None:
     # Every h with v.h > 0 reflects to exactly one l: the reflected pdf has mass 1.
     v = view(0.5, 0.3)
-    edges = theta_edges_cosine_uniform(2 * CHI2_THETA_BINS, theta_max=math.pi)
+    edges = theta_edges_equal_solid_angle(2 * CHI2_THETA_BINS, theta_max=math.pi)
     total = integral(reflected_pdf(v, 0.5, 0.5), edges)
     assert abs(total - 1.0) < QUAD_JUMP_ATOL, total
 

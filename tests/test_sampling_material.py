@@ -8,19 +8,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _tolerances import MONTE_CARLO_SIGMAS
-from test_sampling import (
-    QUAD_ORDER_REFLECTED,
-    assert_chi2,
-    bin_probabilities,
-    float64_pdf,
-    theta_edges_cosine_uniform,
-    view,
+from _chi_square import (
+    CHI2_NUM_SAMPLES,
+    CHI2_THETA_BINS,
+    assert_sphere_sampler_chi2,
+    sphere_bin_probabilities,
+    theta_edges_equal_solid_angle,
 )
+from _tolerances import MONTE_CARLO_SIGMAS
+from test_sampling import QUAD_ORDER_REFLECTED, float64_pdf, view
 
 from jaxpbr import brdf, ibl, sampling
 
-NUM_SAMPLES = 200_000
 # The mixture pdf has a jump at the horizon (the cosine part ends there) and kinks
 # where the reflected lobe leaves the hemisphere; with 16 quadrature nodes per bin
 # (as for the reflected-direction tests of test_sampling.py) the bin integrals are
@@ -51,21 +50,23 @@ def uniform3(seed: int, num: int) -> jax.Array:
 def test_chi2_sample_material(case: tuple) -> None:
     m = material(case)
     v = view(case[3])
-    u = uniform3(1, NUM_SAMPLES)
+    u = uniform3(1, CHI2_NUM_SAMPLES)
     sample = jax.jit(lambda u: sampling.sample_material(u, m, Z, v)[0])
     samples = sample(u)
-    edges = theta_edges_cosine_uniform(16, theta_max=math.pi)
+    edges = theta_edges_equal_solid_angle(CHI2_THETA_BINS, theta_max=math.pi)
     pdf = float64_pdf(lambda d: sampling.pdf_material(m, Z, v, d))
-    assert_chi2(samples, pdf, edges, order=QUAD_ORDER_REFLECTED)
+    assert_sphere_sampler_chi2(samples, pdf, edges, order=QUAD_ORDER_REFLECTED)
 
 
 @pytest.mark.parametrize("case", CASES, ids=["dielectric", "metal", "mixed"])
 def test_pdf_material_integrates_to_one(case: tuple) -> None:
     m = material(case)
     v = view(case[3])
-    edges = theta_edges_cosine_uniform(32, theta_max=math.pi)
+    edges = theta_edges_equal_solid_angle(32, theta_max=math.pi)
     pdf = float64_pdf(lambda d: sampling.pdf_material(m, Z, v, d))
-    total = float(bin_probabilities(pdf, edges, order=QUAD_ORDER_REFLECTED).sum())
+    total = float(
+        sphere_bin_probabilities(pdf, edges, order=QUAD_ORDER_REFLECTED).sum()
+    )
     assert abs(total - 1.0) < PDF_INTEGRAL_ATOL, total
 
 
