@@ -10,8 +10,15 @@ What is set here, for every test:
   third-party warnings ignored by exact message).
 - The jaxtyping import hook instruments ``jaxpbr`` with beartype (``addopts`` in
   pyproject.toml), so every call's shapes and dtypes are checked.
-- Hypothesis runs without a deadline (a first call includes JIT compilation) and,
-  under ``CI``, derandomised so that CI failures reproduce.
+- Hypothesis (the fuzz tests, ``tests/test_fuzz_arrays.py`` and
+  ``tests/test_gltf_hostile.py``) runs one profile, ``jaxpbr``, deterministic and
+  bounded on every machine: examples derandomised (a function of the test alone, no
+  example database), at most ``JAXPBR_FUZZ_EXAMPLES`` (40) per test, and no
+  timing-based check (no deadline, no too-slow health check: a first example
+  includes JIT compilation, and a loaded CI machine must not fail a test). To hunt
+  for new failures, ``pytest --hypothesis-profile=explore`` draws fresh random
+  examples (and keeps failing ones in ``.hypothesis/``); a failure it finds becomes
+  a ``@hypothesis.example`` of the test.
 
 Opt-in:
 
@@ -45,11 +52,26 @@ from _shared_data import ENV_VAR, SHARED_DATA
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-hypothesis.settings.register_profile("dev", deadline=None)
+# Examples per hypothesis test: 40 keeps the fuzz tests at ~100 s of the unit stage
+# on the 2-core CI machine (each example runs compiled programs of a few fixed
+# shapes); more, for a longer local hunt, through the environment.
+FUZZ_EXAMPLES = int(os.environ.get("JAXPBR_FUZZ_EXAMPLES", "40"))
 hypothesis.settings.register_profile(
-    "ci", deadline=None, derandomize=True, print_blob=True
+    "jaxpbr",
+    derandomize=True,
+    database=None,
+    max_examples=FUZZ_EXAMPLES,
+    deadline=None,
+    suppress_health_check=[hypothesis.HealthCheck.too_slow],
+    print_blob=True,
 )
-hypothesis.settings.load_profile("ci" if os.environ.get("CI") else "dev")
+hypothesis.settings.register_profile(
+    "explore",
+    hypothesis.settings.get_profile("jaxpbr"),
+    derandomize=False,
+    database=hypothesis.database.DirectoryBasedExampleDatabase(".hypothesis"),
+)
+hypothesis.settings.load_profile("jaxpbr")
 
 # Batch shapes every broadcasting function is checked with (STYLE.md section 7.5):
 # scalar, a single leading axis of size one, and several axes with size-one ones.

@@ -8,8 +8,8 @@ shape, NaN in an input shows as NaN where that input is used (never as a
 plausible number), and finite inputs give finite results. The strategies mix
 ordinary values with the edges: zero, tiny and huge magnitudes, negative ``w``,
 NaN and infinities. Shapes come from short fixed lists so that the examples share
-compiled programs. ``JAXPBR_FUZZ_EXAMPLES`` sets the number of examples (default
-40 each); under ``CI`` they are derandomised (``tests/conftest.py``).
+compiled programs. The examples are derandomised and bounded, 40 per test
+(``JAXPBR_FUZZ_EXAMPLES``), by the suite's hypothesis profile (``tests/conftest.py``).
 """
 
 from __future__ import annotations
@@ -27,9 +27,6 @@ import numpy as np
 import pytest
 
 from jaxpbr import brdf, color, exposure, raster, tonemap
-
-FUZZ_EXAMPLES = int(os.environ.get("JAXPBR_FUZZ_EXAMPLES", "40"))
-SETTINGS = hypothesis.settings(max_examples=FUZZ_EXAMPLES)
 
 # Values at the edges of float32 (its smallest normal and largest finite ones
 # included), rounded to float32.
@@ -62,7 +59,6 @@ def unhooked(fn):
 # Colour and exposure: elementwise, NaN stays NaN
 
 
-@SETTINGS
 @hypothesis.given(
     x=st.sampled_from([(), (5,), (2, 3)]).flatmap(lambda s: arrays(s, non_finite=True)),
     which=st.sampled_from(["srgb_encode", "srgb_decode", "exposure_compensation"]),
@@ -78,7 +74,6 @@ def test_elementwise_curves_keep_shape_and_nan(x: np.ndarray, which: str) -> Non
     np.testing.assert_array_equal(np.isnan(y), np.isnan(x))
 
 
-@SETTINGS
 @hypothesis.given(
     rgb=st.sampled_from([(3,), (4, 3), (2, 2, 3)]).flatmap(
         lambda s: arrays(s, non_finite=True)
@@ -94,7 +89,6 @@ def test_luminance_is_nan_exactly_where_a_channel_is(rgb: np.ndarray) -> None:
     assert np.isfinite(y[ordinary]).all()
 
 
-@SETTINGS
 @hypothesis.given(
     shape=st.sampled_from([(2,), (3, 2), (4, 4), (1, 1, 2)]),
 )
@@ -165,7 +159,6 @@ _DIAGONAL = np.full((6, 4), 0.49421674, np.float32)
 _DIAGONAL[0, 3], _DIAGONAL[1, 3] = 2.0, 1.0
 
 
-@SETTINGS
 @hypothesis.example(clip=_INFINITE_W, resolution=(4, 4), cull=False)
 @hypothesis.example(clip=_DIAGONAL_W0, resolution=(4, 4), cull=False)
 @hypothesis.example(clip=_DIAGONAL, resolution=(4, 4), cull=False)
@@ -206,7 +199,6 @@ def test_rasterize_gives_a_sound_visibility_buffer(
     assert (depth[~covered] == 0.0).all() and (bary[~covered] == 0.0).all()
 
 
-@SETTINGS
 @hypothesis.given(
     shape=st.sampled_from([(6,), (6, 3), (6, 5), (2, 6, 2)]),
     tri_dtype=st.sampled_from([np.int32, np.int64, np.float32]),
@@ -231,7 +223,6 @@ _display = jax.jit(tonemap.display, static_argnames=("method", "bit_depth"))
 _tonemap = jax.jit(tonemap.tonemap, static_argnames=("method",))
 
 
-@SETTINGS
 @hypothesis.given(
     hdr=st.sampled_from([(4, 3), (2, 2, 4)]).flatmap(
         lambda s: arrays(s, non_finite=True)
@@ -256,7 +247,6 @@ def test_display_gives_codes_and_flags_nan(hdr: np.ndarray, method: str) -> None
     assert ((y[~nan] >= 0.0) & (y[~nan] <= 1.0)).all()
 
 
-@SETTINGS
 @hypothesis.given(shape=st.sampled_from([(), (2,), (4, 2), (4, 5)]))
 def test_display_refuses_other_channel_counts(shape: tuple[int, ...]) -> None:
     with pytest.raises(ValueError, match=r"^hdr must"):
@@ -310,7 +300,6 @@ def _eager_or_refused(fn, *args) -> None:
     assert np.isfinite(m).all()
 
 
-@SETTINGS
 @hypothesis.given(vectors=_degenerate_vectors())
 def test_look_at_is_finite_or_refused(vectors: tuple[np.ndarray, ...]) -> None:
     eye, target, up = (jnp.asarray(v) for v in vectors)
@@ -318,7 +307,6 @@ def test_look_at_is_finite_or_refused(vectors: tuple[np.ndarray, ...]) -> None:
     assert np.isfinite(np.asarray(_look_at(eye, target, up))).all()
 
 
-@SETTINGS
 @hypothesis.given(args=st.tuples(SCALAR, SCALAR, SCALAR, SCALAR))
 def test_perspective_is_finite_or_refused(args: tuple[float, ...]) -> None:
     values = [jnp.float32(a) for a in args]
@@ -326,7 +314,6 @@ def test_perspective_is_finite_or_refused(args: tuple[float, ...]) -> None:
     assert np.isfinite(np.asarray(_perspective(*values))).all()
 
 
-@SETTINGS
 @hypothesis.given(args=st.tuples(*[SCALAR] * 6))
 def test_orthographic_is_finite_or_refused(args: tuple[float, ...]) -> None:
     values = [jnp.float32(a) for a in args]
@@ -365,7 +352,6 @@ def _direction() -> st.SearchStrategy[np.ndarray]:
 _evaluate = jax.jit(brdf.evaluate)
 
 
-@SETTINGS
 @hypothesis.given(
     n=_direction(),
     v=_direction(),
@@ -394,3 +380,17 @@ def test_evaluate_is_finite_nan_or_refused(n, v, l, roughness, metallic, base):
     # Under jit nothing is checked; finite directions give finite values.
     g = np.asarray(_evaluate(m, *dirs))
     assert np.isnan(g).all() if has_nan else np.isfinite(g).all()
+
+
+def test_the_hypothesis_profile_is_deterministic_and_bounded(
+    pytestconfig: pytest.Config,
+) -> None:
+    # tests/conftest.py: the same examples on every machine and run, a bounded number
+    # of them, and no timing-based failure (STYLE.md section 7, a CI run is not flaky).
+    if pytestconfig.getoption("hypothesis_profile") not in (None, "jaxpbr"):
+        pytest.skip("another hypothesis profile was asked for")
+    profile = hypothesis.settings.default
+    assert profile.derandomize and profile.database is None
+    assert profile.max_examples == int(os.environ.get("JAXPBR_FUZZ_EXAMPLES", "40"))
+    assert profile.deadline is None
+    assert hypothesis.HealthCheck.too_slow in profile.suppress_health_check

@@ -9,8 +9,8 @@ documented limits. Each test below builds one broken file from a small valid one
 ``tests/test_gltf.py``) and checks the message. The hypothesis tests at the end
 mutate the package's demo scene (JSON values and indices, GLB bytes) and the quad's
 URIs at random and check only the guarantee; ``JAXPBR_FUZZ_EXAMPLES`` sets their
-number of examples (default 40 each), and under ``CI`` they are derandomised
-(``tests/conftest.py``).
+number of examples (default 40 each), derandomised on every run by the suite's
+hypothesis profile (``tests/conftest.py``).
 """
 
 from __future__ import annotations
