@@ -10,6 +10,14 @@ compared against a float64 reference: about a hundred units in the last place of
 dtype (float32 eps = 1.2e-7, float64 eps = 2.2e-16). A test whose error is
 legitimately larger (iterative solvers, quadrature, Monte Carlo) states its own
 named tolerance with a comment deriving it, e.g. from ``monte_carlo_atol``.
+
+Besides these, two families recur and are named here: ``transform_rtol`` /
+``transform_atol`` for one computation compared with itself under ``jax.jit``,
+``jax.vmap`` or broadcasting, and ``eps`` for tolerances written as a count of units
+in the last place. Any other literal tolerance in a test states its source beside
+it: a float32 rounding argument, a Monte Carlo standard error, a paper's table, a
+quadrature or finite-difference error bound, or a float64 measurement with its
+margin.
 """
 
 from __future__ import annotations
@@ -34,6 +42,21 @@ ATOL: dict[np.dtype, float] = {
     np.dtype(np.float64): 1e-13,
 }
 
+# One computation under jit, vmap or broadcasting against its eager form: the same
+# operations, which XLA may fuse (an FMA rounds a*b + c once instead of twice) or
+# reorder (a reduction summed in another order). Each such change moves a result of
+# order one by about an ulp, and the functions compared chain a few of them: 8 ulp
+# (float32: 8 x 1.19e-7 = 9.5e-7, written 1e-6; float64: 8 x 2.2e-16 = 1.8e-15,
+# written 2e-15). The absolute one is for values that cross zero, scaled as ATOL.
+TRANSFORM_RTOL: dict[np.dtype, float] = {
+    np.dtype(np.float32): 1e-6,
+    np.dtype(np.float64): 2e-15,
+}
+TRANSFORM_ATOL: dict[np.dtype, float] = {
+    np.dtype(np.float32): 1e-7,
+    np.dtype(np.float64): 2e-16,
+}
+
 # Two-sided five-sigma bound for a Monte Carlo mean: a correct estimator fails it
 # with probability 5.7e-7, so a fixed-key test that fails points at a bug.
 MONTE_CARLO_SIGMAS = 5.0
@@ -54,6 +77,21 @@ def rtol(x: object) -> float:
 def atol(x: object) -> float:
     """Absolute tolerance for an array's dtype (or for a dtype)."""
     return ATOL[_dtype(x)]
+
+
+def eps(x: object) -> float:
+    """Machine epsilon of an array's dtype (or of a dtype): 1 ulp at 1.0."""
+    return float(np.finfo(_dtype(x)).eps)
+
+
+def transform_rtol(x: object) -> float:
+    """Relative tolerance of jit/vmap/broadcast against eager (``TRANSFORM_RTOL``)."""
+    return TRANSFORM_RTOL[_dtype(x)]
+
+
+def transform_atol(x: object) -> float:
+    """Absolute tolerance of jit/vmap/broadcast against eager (``TRANSFORM_ATOL``)."""
+    return TRANSFORM_ATOL[_dtype(x)]
 
 
 def monte_carlo_atol(

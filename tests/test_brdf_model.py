@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _tolerances import atol, rtol
+from _tolerances import atol, rtol, transform_atol
 from jax.experimental import checkify
 from jax.test_util import check_grads
 
@@ -546,6 +546,7 @@ def test_cosine_forms_and_shading(x64: None) -> None:
         brdf.shade_punctual(m, *args, jnp.asarray(radiance[0]), tangent=jnp.asarray(t))
     )
     cos = np.maximum(np.sum(n * l, -1), 0.0)[:, None]
+    # atol 1e-300: relative only, but zero against zero (below the horizon) passes.
     np.testing.assert_allclose(fc, f * cos, rtol=MODEL_F64_RTOL, atol=1e-300)
     np.testing.assert_allclose(lo, fc * radiance, rtol=MODEL_F64_RTOL, atol=1e-300)
     # With transmission, the BTDF takes |n.l| below the surface.
@@ -879,9 +880,13 @@ def test_vmap_equals_broadcasting() -> None:
         return both, shared
 
     both, shared = mapped(m, n, v, l, t)
-    np.testing.assert_allclose(both, broadcast, rtol=rtol(broadcast), atol=1e-7)
+    np.testing.assert_allclose(
+        both, broadcast, rtol=rtol(broadcast), atol=transform_atol(broadcast)
+    )
     broadcast_shared = np.asarray(_evaluate(m, n[0], v[0], l[0], t[0]))
-    np.testing.assert_allclose(shared, broadcast_shared, rtol=rtol(shared), atol=1e-7)
+    np.testing.assert_allclose(
+        shared, broadcast_shared, rtol=rtol(shared), atol=transform_atol(shared)
+    )
 
 
 def test_batch_shapes(batch_shape: tuple[int, ...]) -> None:
@@ -901,7 +906,9 @@ def test_batch_shapes(batch_shape: tuple[int, ...]) -> None:
         src = tuple(0 if d == 1 else i for d, i in zip(s, idx, strict=True))
         m_i = jax.tree_util.tree_map(lambda x, src=src: x[src], m)
         want = np.asarray(_evaluate(m_i, *_jnp(n[src], v, l[idx], t)))
-        np.testing.assert_allclose(got[idx], want, rtol=rtol(want), atol=1e-7)
+        np.testing.assert_allclose(
+            got[idx], want, rtol=rtol(want), atol=transform_atol(want)
+        )
 
 
 def test_dtype_is_preserved(float_dtype) -> None:

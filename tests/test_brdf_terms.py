@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _tolerances import rtol
 
 from jaxpbr import brdf
 
@@ -163,6 +164,7 @@ def test_perceptual_roughness_to_alpha_squares_and_clamps() -> None:
 def test_alpha_to_perceptual_roughness_inverts_on_the_range(x64: None) -> None:
     r = jnp.linspace(brdf.MIN_PERCEPTUAL_ROUGHNESS, 1.0, 50)
     back = brdf.alpha_to_perceptual_roughness(brdf.perceptual_roughness_to_alpha(r))
+    # float64 square and square root: a few ulp; 1e-14 is 45 ulp (eps 2.2e-16).
     np.testing.assert_allclose(back, r, rtol=1e-14)
 
 
@@ -185,8 +187,11 @@ def test_f0_values() -> None:
 
 def test_ior_from_f0_round_trip(x64: None) -> None:
     ior = jnp.linspace(1.0, 4.0, 31)
-    np.testing.assert_allclose(brdf.ior_from_f0(brdf.f0_from_ior(ior)), ior, rtol=1e-12)
+    np.testing.assert_allclose(
+        brdf.ior_from_f0(brdf.f0_from_ior(ior)), ior, rtol=rtol(np.float64)
+    )
     f0 = jnp.linspace(0.0, 0.9, 31)
+    # f0 <= 0.9 through sqrt, a ratio and a square: ~10 ulp of 1 in float64.
     np.testing.assert_allclose(brdf.f0_from_ior(brdf.ior_from_f0(f0)), f0, atol=1e-14)
     # Hand: sqrt(0.04) = 0.2, (1 + 0.2) / (1 - 0.2) = 1.5.
     np.testing.assert_allclose(float(brdf.ior_from_f0(0.04)), 1.5, rtol=1e-14)
@@ -291,6 +296,8 @@ def test_lambda_charlie(x64: None) -> None:
     def fit(x: float) -> float:
         return a / (1.0 + b * x**c) + d * x + e
 
+    # The same float64 fit evaluated by math: a few ulp in the exponent (|fit| < 25),
+    # which exp turns into ~25 x a few ulp relative (~1e-14): 1e-13 leaves a margin.
     np.testing.assert_allclose(
         float(brdf.lambda_charlie(0.3, 1.0)), math.exp(fit(0.3)), rtol=1e-13
     )
@@ -335,7 +342,7 @@ def test_anisotropic_ndf_reduces_to_isotropic(x64: None) -> None:
     for a in (0.02, 0.2, 1.0):
         aniso = brdf.ndf_ggx_anisotropic(h[:, 2], h[:, 0], h[:, 1], a, a)
         iso = brdf.ndf_ggx(h[:, 2], a, sin2_theta_h=h[:, 0] ** 2 + h[:, 1] ** 2)
-        np.testing.assert_allclose(aniso, iso, rtol=1e-12)
+        np.testing.assert_allclose(aniso, iso, rtol=rtol(np.float64))
 
 
 # --------------------------------------------------------------------------------
@@ -391,10 +398,12 @@ def test_visibility_terms_match_their_lambda(x64: None, alpha: float) -> None:
         (brdf.g1_smith_ggx, brdf.lambda_ggx),
         (brdf.g1_smith_beckmann, brdf.lambda_beckmann),
     ]:
-        np.testing.assert_allclose(g1(nv, alpha), 1 / (1 + lam(nv, alpha)), rtol=1e-12)
+        np.testing.assert_allclose(
+            g1(nv, alpha), 1 / (1 + lam(nv, alpha)), rtol=rtol(np.float64)
+        )
     sep = brdf.g1_smith_ggx(nv, alpha) * brdf.g1_smith_ggx(nl, alpha) / (4 * nv * nl)
     np.testing.assert_allclose(
-        brdf.visibility_smith_ggx_separable(nv, nl, alpha), sep, rtol=1e-12
+        brdf.visibility_smith_ggx_separable(nv, nl, alpha), sep, rtol=rtol(np.float64)
     )
 
 
@@ -438,7 +447,7 @@ def test_anisotropic_visibility_reduces_to_isotropic(x64: None) -> None:
             v[:, 2], l[:, 2], v[:, 0], v[:, 1], l[:, 0], l[:, 1], a, a
         )
         iso = brdf.visibility_smith_ggx_correlated(v[:, 2], l[:, 2], a)
-        np.testing.assert_allclose(aniso, iso, rtol=1e-12)
+        np.testing.assert_allclose(aniso, iso, rtol=rtol(np.float64))
 
 
 def test_visibility_reference_values() -> None:
@@ -502,7 +511,7 @@ def test_fresnel_conductor_matches_complex_fresnel_equations(
     np.testing.assert_allclose(
         brdf.fresnel_conductor(cos_i, eta, k),
         _fresnel_reference(cos_i, eta, k),
-        rtol=1e-12,
+        rtol=rtol(np.float64),
     )
 
 
@@ -554,6 +563,7 @@ def test_fresnel_schlick_limits() -> None:
 
 def test_diffuse_terms_reduce_to_lambert() -> None:
     inv_pi = 1.0 / math.pi
+    # float32: 1/pi rounded (2.7e-8 relative) and one product, 1e-6 = 8 ulp.
     np.testing.assert_allclose(
         float(brdf.diffuse_lambert(0.3, 0.7, 0.9, 0.5)), inv_pi, rtol=1e-6
     )

@@ -164,6 +164,8 @@ def test_convert_rgb_matches_colour_science(source: str, target: str) -> None:
         _colourspace(target),
         chromatic_adaptation_transform="Bradford",
     )
+    # colour-science 0.4.7 in float64, the same matrices multiplied in another order:
+    # RTOL's ~100 ulp, in absolute too for the components near zero.
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     stock = colour.RGB_to_RGB(
         COLOURS,
@@ -196,6 +198,7 @@ def test_rgb_to_xyz_matches_colour_science(source: str) -> None:
     with jax.enable_x64(True):
         xyz = color.rgb_to_xyz(jnp.asarray(COLOURS), source=source)
         back = color.xyz_to_rgb(xyz, target=source)
+    # float64 3x3 products against colour-science's: ~100 ulp (RTOL), also absolute.
     np.testing.assert_allclose(xyz, want, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(back, COLOURS, rtol=1e-12, atol=1e-12)
 
@@ -218,6 +221,7 @@ def test_known_matrix_entries() -> None:
 @pytest.mark.parametrize("source", [*RGB_SPACES, "xyz"])
 def test_round_trips(source: str, float_dtype: type) -> None:
     x = jnp.asarray(COLOURS, float_dtype)
+    # A 3x3 matrix and its inverse: 8 ulp of 1 in float32, RTOL in float64.
     tol = 1e-6 if float_dtype is jnp.float32 else 1e-12
     for target in [*RGB_SPACES, "xyz"]:
         y = color.convert_rgb(x, source=source, target=target)
@@ -279,6 +283,7 @@ def test_conversion_gradient_is_the_matrix() -> None:
             jnp.asarray([0.2, 0.5, 0.8])
         )
     m = color.conversion_matrix(source="rec709", target="aces2065_1")
+    # The Jacobian of a linear map is its float64 matrix, to rounding (RTOL).
     np.testing.assert_allclose(jac, m, rtol=1e-12, atol=1e-15)
 
 

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 from _chi_square import CHI2_NUM_SAMPLES, assert_chi2
 from _shared_data import HDR_MAPS, hdr_map_params
-from _tolerances import atol, monte_carlo_atol, rtol
+from _tolerances import atol, monte_carlo_atol, rtol, transform_rtol
 from jax.test_util import check_grads
 
 from jaxpbr import color, demo, envmap, io, sampling
@@ -42,6 +42,11 @@ _SAMPLED_MAPS = sorted(
 )[:1]
 
 MC_NUM_SAMPLES = 100_000
+
+# A round trip (direction -> map coordinates -> direction, or back) chains two
+# closed forms of ~20 float32 operations each, with atan2 and a square root in them:
+# ten times the closed-form tolerance of either.
+ROUND_TRIP = 10
 
 # Rounding slack added to a derived interpolation bound: a few dozen float32 ulps of
 # values of order one (the lookups do ~20 operations per result).
@@ -255,8 +260,10 @@ def test_equirect_round_trips(float_dtype: type) -> None:
     assert bool(((uv >= 0) & (uv < 1.0 + 1e-15)).all())
     back = equirect_uv_to_direction(uv)
     assert back.dtype == float_dtype
-    np.testing.assert_allclose(back, d, atol=10 * atol(d))
-    np.testing.assert_allclose(direction_to_equirect_uv(back), uv, atol=10 * atol(d))
+    np.testing.assert_allclose(back, d, atol=ROUND_TRIP * atol(d))
+    np.testing.assert_allclose(
+        direction_to_equirect_uv(back), uv, atol=ROUND_TRIP * atol(d)
+    )
 
 
 # The OpenGL 4.6 table 8.19, written out independently of the module: per face,
@@ -280,8 +287,13 @@ def test_cube_mapping_matches_opengl_table() -> None:
     for f in range(6):
         sel = face == f
         sc, tc, ma = OPENGL_TABLE[f](*d[sel].T)
-        np.testing.assert_allclose(s[sel], 0.5 * (sc / np.abs(ma) + 1), atol=1e-6)
-        np.testing.assert_allclose(t[sel], 0.5 * (tc / np.abs(ma) + 1), atol=1e-6)
+        # A float32 division and a multiply-add on values of order one: ATOL.
+        np.testing.assert_allclose(
+            s[sel], 0.5 * (sc / np.abs(ma) + 1), atol=atol(np.float32)
+        )
+        np.testing.assert_allclose(
+            t[sel], 0.5 * (tc / np.abs(ma) + 1), atol=atol(np.float32)
+        )
 
 
 @pytest.mark.parametrize(
@@ -299,9 +311,12 @@ def test_cube_mapping_matches_opengl_table() -> None:
 def test_cube_face_orientation(
     face: int, centre: list[int], first_texel_corner: list[int]
 ) -> None:
+    # Face centres are +-1 and 0 (exact through the normalisation): under 1 ulp of 1.
     np.testing.assert_allclose(cube_to_direction(face, 0.5, 0.5), centre, atol=1e-7)
     want = np.asarray(first_texel_corner) / math.sqrt(3.0)
-    np.testing.assert_allclose(cube_to_direction(face, 0.0, 0.0), want, atol=1e-6)
+    np.testing.assert_allclose(
+        cube_to_direction(face, 0.0, 0.0), want, atol=atol(np.float32)
+    )
 
 
 def test_cube_round_trips(float_dtype: type) -> None:
@@ -310,27 +325,36 @@ def test_cube_round_trips(float_dtype: type) -> None:
     assert face.dtype == jnp.int32 and s.dtype == float_dtype
     back = cube_to_direction(face, s, t)
     assert back.dtype == float_dtype
-    np.testing.assert_allclose(back, d, atol=10 * atol(d))
+    np.testing.assert_allclose(back, d, atol=ROUND_TRIP * atol(d))
     rng = np.random.default_rng(4)
     f = jnp.asarray(rng.integers(0, 6, 500))
     s0, t0 = (jnp.asarray(rng.uniform(0.01, 0.99, 500), float_dtype) for _ in "st")
     f1, s1, t1 = direction_to_cube(cube_to_direction(f, s0, t0))
     np.testing.assert_array_equal(f1, f)
-    np.testing.assert_allclose(s1, s0, atol=10 * atol(s0))
-    np.testing.assert_allclose(t1, t0, atol=10 * atol(t0))
+    np.testing.assert_allclose(s1, s0, atol=ROUND_TRIP * atol(s0))
+    np.testing.assert_allclose(t1, t0, atol=ROUND_TRIP * atol(t0))
 
 
 def test_texel_directions_are_texel_centres() -> None:
     size, height = 3, 4
     d = envmap.cube_texel_directions(size)
     face, s, t = direction_to_cube(d)
+    # Texel centres through float32 closed forms of a few operations: ATOL.
     np.testing.assert_array_equal(face, np.arange(6)[:, None, None] + 0 * d[..., 0])
     centres = (np.arange(size) + 0.5) / size
-    np.testing.assert_allclose(s, np.broadcast_to(centres, s.shape), atol=1e-6)
-    np.testing.assert_allclose(t, np.broadcast_to(centres[:, None], t.shape), atol=1e-6)
+    np.testing.assert_allclose(
+        s, np.broadcast_to(centres, s.shape), atol=atol(np.float32)
+    )
+    np.testing.assert_allclose(
+        t, np.broadcast_to(centres[:, None], t.shape), atol=atol(np.float32)
+    )
     uv = direction_to_equirect_uv(envmap.equirect_texel_directions(height))
-    np.testing.assert_allclose(uv[0, :, 0], (np.arange(8) + 0.5) / 8, atol=1e-6)
-    np.testing.assert_allclose(uv[:, 0, 1], (np.arange(4) + 0.5) / 4, atol=1e-6)
+    np.testing.assert_allclose(
+        uv[0, :, 0], (np.arange(8) + 0.5) / 8, atol=atol(np.float32)
+    )
+    np.testing.assert_allclose(
+        uv[:, 0, 1], (np.arange(4) + 0.5) / 4, atol=atol(np.float32)
+    )
 
 
 def test_mapping_gradients_are_finite_at_poles_and_zero() -> None:
@@ -381,7 +405,7 @@ def test_cube_solid_angles_match_quadrature() -> None:
             want[i, j] = (w[:, None] * w[None, :] * f).sum() * (1 / size) ** 2
     with jax.enable_x64(True):
         got = envmap.cube_texel_solid_angles(size, dtype=jnp.float64)
-        np.testing.assert_allclose(got[2], want, rtol=1e-12)
+        np.testing.assert_allclose(got[2], want, rtol=rtol(np.float64))
 
 
 def test_solid_angles_agree_with_monte_carlo() -> None:
@@ -419,7 +443,7 @@ def test_equirect_lookup_reads_texel_centres_and_constants(float_dtype: type) ->
         image, envmap.equirect_texel_directions(height, dtype=float_dtype)
     )
     assert got.dtype == float_dtype
-    np.testing.assert_allclose(got, image, atol=10 * atol(image))
+    np.testing.assert_allclose(got, image, atol=ROUND_TRIP * atol(image))
     constant = jnp.full((height, 2 * height, 2), 0.7, float_dtype)
     d = jnp.asarray(random_directions(7, 500), float_dtype)
     np.testing.assert_array_equal(lookup_equirect(constant, d), 0.7 + 0 * d[..., :2])
@@ -611,6 +635,7 @@ def test_trilinear_lookup() -> None:
             lookup_cube_trilinear(cube, d, float(m)), want, atol=atol(want)
         )
     mixed = lookup_cube_trilinear(cube, d, 1.25)
+    # 0.75 a + 0.25 b of float32 lookups: two products and a sum more, 4 x ATOL.
     np.testing.assert_allclose(
         mixed, 0.75 * per_level[1] + 0.25 * per_level[2], atol=4 * atol(mixed)
     )
@@ -768,12 +793,14 @@ def test_one_bright_texel_samples_only_it() -> None:
     row, col = texel_of(np.asarray(d), height)
     assert (row == 2).all() and (col == 5).all()
     omega = float(envmap.equirect_texel_solid_angles(height, dtype=jnp.float64)[2, 5])
-    np.testing.assert_allclose(pdf, 1.0 / omega, rtol=1e-5)
+    # A float32 pdf (a normalised table divided by a solid angle): ~100 ulp (RTOL).
+    np.testing.assert_allclose(pdf, 1.0 / omega, rtol=rtol(np.float32))
     assert float(pdf_environment(dist, jnp.array([0.0, -1.0, 0.0]))) == 0.0
 
 
 def test_black_environment_samples_uniformly() -> None:
     dist = environment_distribution(jnp.zeros((4, 8, 3)))
+    # 1 / (4 pi) in float32 after normalising a 32-texel table: 8 ulp.
     np.testing.assert_allclose(dist.pdf, 1.0 / (4 * math.pi), rtol=1e-6)
     u = sampling.uniform_2d(jax.random.key(19), (CHI2_NUM_SAMPLES,))
     d, pdf = sample_environment(u, dist)
@@ -869,14 +896,16 @@ def test_vmap_over_environments() -> None:
     d = jnp.asarray(random_directions(22, 50), jnp.float32)
     mapped = jax.jit(jax.vmap(envmap.lookup_equirect, in_axes=(0, None)))(images, d)
     for k in range(3):
-        np.testing.assert_allclose(mapped[k], lookup_equirect(images[k], d), rtol=1e-6)
+        np.testing.assert_allclose(
+            mapped[k], lookup_equirect(images[k], d), rtol=transform_rtol(np.float32)
+        )
     cubes = jax.jit(
         jax.vmap(lambda im: envmap.make_cube_map(envmap.equirect_to_cube(im, size=4)))
     )(images)
     looked = jax.jit(jax.vmap(envmap.lookup_cube, in_axes=(0, None)))(cubes, d)
     for k in range(3):
         want = lookup_cube(make_cube_map(equirect_to_cube(images[k], size=4)), d)
-        np.testing.assert_allclose(looked[k], want, rtol=1e-6)
+        np.testing.assert_allclose(looked[k], want, rtol=transform_rtol(np.float32))
 
 
 def test_lookup_gradients(x64: None) -> None:

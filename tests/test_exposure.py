@@ -29,6 +29,7 @@ def test_ev100_reference_values() -> None:
     assert float(exposure.ev100(1.4, 1.0 / 60.0, 100.0)) == pytest.approx(
         6.87774, abs=1e-5
     )
+    # float32 log2 of exact products: a few ulp; rel 1e-6 is 8 (log2 values ~15).
     assert float(exposure.ev100(16.0, 1.0 / 125.0, 100.0)) == pytest.approx(
         math.log2(256.0 * 125.0), rel=1e-6
     )

@@ -155,10 +155,14 @@ def test_gradient_through_a_fit_matches_finite_differences(x64):
 
     grad = jax.grad(slope_of)(y)
     exact = (x - x.mean()) / jnp.sum((x - x.mean()) ** 2)
+    # Implicit gradient against the normal equations' closed form, both float64;
+    # 1e-6 allows for the solver stopping within its tolerance of the solution.
     np.testing.assert_allclose(grad, exact, rtol=1e-6, atol=1e-9)
     step = 1e-5
     e0 = jnp.zeros_like(y).at[3].set(step)
     fd = (slope_of(y + e0) - slope_of(y - e0)) / (2 * step)
+    # slope_of is linear in y: the central difference is exact but for float64
+    # rounding, eps |slope| / step ~ 2e-11 relative, far inside 1e-6.
     np.testing.assert_allclose(grad[3], fd, rtol=1e-6)
 
 

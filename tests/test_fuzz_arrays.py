@@ -369,6 +369,7 @@ def test_evaluate_is_finite_nan_or_refused(n, v, l, roughness, metallic, base):
     dirs = [jnp.asarray(d) for d in (n, v, l)]
     lengths = [float(np.linalg.norm(d)) for d in (n, v, l)]
     has_nan = any(np.isnan(d).any() for d in (n, v, l))
+    # 4e-3: brdf's documented length tolerance for concrete directions (its docstring).
     wrong = any(abs(x - 1.0) > 4e-3 and x != 0.0 for x in lengths if x == x)
     try:
         f = np.asarray(brdf.evaluate(m, *dirs))

@@ -499,6 +499,7 @@ def test_materials_extensions_lights_cameras(tmp_path: Path) -> None:
     assert m.alpha_mode.tolist()[:2] == [1, 2] and s.info.blend_materials == ("glass",)
     np.testing.assert_allclose(m.alpha_cutoff[0], 0.25)
     np.testing.assert_allclose(m.emissive_factor[0], [4.0, 2.0, 0.0])
+    # JSON decimals stored as float32: half an ulp, 6e-8 relative; 1e-6 is 8 ulp.
     np.testing.assert_allclose(m.ior[:2], [1.33, 1.5], rtol=1e-6)
     np.testing.assert_allclose(m.specular_color_factor[0], [1, 0.5, 0.25])
     np.testing.assert_allclose(m.sheen_color_factor[0], [0.1, 0.2, 0.3], rtol=1e-6)
@@ -578,6 +579,7 @@ def test_quantized_and_sparse_accessors(tmp_path: Path) -> None:
     doc["buffers"][0]["byteLength"] = len(data)
     doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = 3
     s = load_gltf(_write_gltf(tmp_path, doc, data))
+    # int16 normalised: 16384 / 32767 = 0.500015, half a code step (1 / 65534) from 0.5.
     np.testing.assert_allclose(
         s.positions, [[-1, -1, 0], [1, -1, 0], [0, 0.5, 0]], atol=1e-4
     )

@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 from _shared_data import HDR_MAPS, hdr_map_params
-from _tolerances import atol, rtol
+from _tolerances import atol, rtol, transform_rtol
 
 from jaxpbr import brdf, demo, envmap, ibl
 
@@ -187,8 +187,12 @@ def test_prefilter_level_zero_is_the_mirror() -> None:
     same = prefilter(faces, size=16, num_levels=2, num_samples=8)
     np.testing.assert_array_equal(same.levels[0], faces)
     smaller = prefilter(faces, size=8, num_levels=2, num_samples=8)
+    # Level zero of a smaller size is the mirror's first mip: the same float32 box
+    # filter, maybe fused differently (8 ulp).
     np.testing.assert_allclose(
-        smaller.levels[0], envmap.build_cube_mips(faces, num_levels=2)[1], rtol=1e-6
+        smaller.levels[0],
+        envmap.build_cube_mips(faces, num_levels=2)[1],
+        rtol=transform_rtol(faces),
     )
 
 
@@ -368,6 +372,7 @@ def _sphere_errors(got: np.ndarray, want: np.ndarray, w: np.ndarray) -> dict:
     """Luminance errors over normals with solid angles ``w`` (their sphere mean)."""
     e, y = got @ LUMINANCE, want @ LUMINANCE
     err = np.abs(e - y)
+    # "Lit" normals: luminance above float32 rounding of the brightest (1e-6 ~ 8 ulp).
     lit = y > 1e-6 * y.max()
     return {
         "normalised mean": float(np.sum(w * err) / np.sum(w * y)),
@@ -530,7 +535,10 @@ def test_white_metal_with_kulla_conty_returns_the_light(
         dfg_table=table,
         multiple_scattering="kulla_conty2017",
     )
-    np.testing.assert_allclose(got, jnp.broadcast_to(RADIANCE, got.shape), rtol=1e-5)
+    # A white furnace through float32 table and cube lookups: ~100 ulp of 1 (RTOL).
+    np.testing.assert_allclose(
+        got, jnp.broadcast_to(RADIANCE, got.shape), rtol=rtol(got)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -580,11 +588,12 @@ def test_options_horizon_dominant_direction_occlusion(
     np.testing.assert_allclose(
         bent, envmap.lookup_cube_trilinear(prefiltered, n, level) * e_spec, rtol=1e-5
     )
+    # The same float32 lookup and product, composed two ways: ~100 ulp (RTOL).
     r = 2.0 * 0.8 * n - v
     np.testing.assert_allclose(
         straight,
         envmap.lookup_cube_trilinear(prefiltered, r, level) * e_spec,
-        rtol=1e-5,
+        rtol=rtol(np.float32),
     )
     # Horizon: no effect when n.v >= 0; fades a reflection that points below.
     np.testing.assert_allclose(
@@ -614,7 +623,8 @@ def test_options_horizon_dominant_direction_occlusion(
         table, varying_lighting, dielectric, n, v, specular_occlusion=0.0
     )
     e = ibl.sh_irradiance(varying_lighting[1], n)
-    np.testing.assert_allclose(only_diffuse, 0.5 / np.pi * e, rtol=1e-5)
+    # float32 SH irradiance times 0.5 / pi, composed two ways: ~100 ulp (RTOL).
+    np.testing.assert_allclose(only_diffuse, 0.5 / np.pi * e, rtol=rtol(np.float32))
     halved = _shade(
         table,
         varying_lighting,
@@ -624,7 +634,10 @@ def test_options_horizon_dominant_direction_occlusion(
         specular_occlusion=0.0,
         diffuse_occlusion=0.5,
     )
-    np.testing.assert_allclose(halved, 0.5 * only_diffuse, rtol=1e-6)
+    # Halving is exact in binary; the rest is the same float32 program: 8 ulp.
+    np.testing.assert_allclose(
+        halved, 0.5 * only_diffuse, rtol=transform_rtol(np.float32)
+    )
 
 
 def test_irradiance_cube_and_sh_agree_in_shading(
@@ -662,7 +675,9 @@ def test_jit_equals_eager(table: ibl.DFGTable, varying_lighting: tuple) -> None:
     kwargs = dict(prefiltered=prefiltered, irradiance=sh, dfg_table=table)
     jitted = shade_ibl(m, n, v, **kwargs)
     eager = ibl.shade_ibl(m, n, v, **kwargs)
-    np.testing.assert_allclose(jitted, eager, rtol=1e-5, atol=1e-6)
+    # jit against eager over a whole shading program (~100 float32 operations, each
+    # of which XLA may fuse or reorder): the closed-form tolerance, not TRANSFORM's.
+    np.testing.assert_allclose(jitted, eager, rtol=rtol(jitted), atol=atol(jitted))
 
 
 def test_vmap_equals_broadcasting(
@@ -783,11 +798,14 @@ def test_sh_with_extracted_lights() -> None:
     lighting = sh_project_with_lights(env, num_lights=1)
     assert len(jax.tree_util.tree_leaves(lighting)) == 3
     d = envmap.equirect_texel_directions(16)[4, 10]
-    np.testing.assert_allclose(lighting.light_directions[0], d, atol=1e-6)
+    # The light direction is the texel centre in float32: a few ulp of 1.
+    np.testing.assert_allclose(lighting.light_directions[0], d, atol=atol(np.float32))
     got = np.asarray(sh_irradiance(lighting, normals))
     plain = np.asarray(sh_irradiance(sh_project(env), normals))
     scale = want.max()
-    assert np.abs(got - want).max() < 2e-3 * scale
+    # Measured 2.3e-5 of the peak (float64 reference, the SH ringing of the 0.05 hole
+    # the extracted texel leaves), plain SH 7e-2: 1e-4 leaves a margin of 4.
+    assert np.abs(got - want).max() < 1e-4 * scale
     assert np.abs(plain - want).max() > 10 * np.abs(got - want).max()
     # shade_ibl takes it as its irradiance: a white Lambertian (no specular).
     m = brdf.MetallicRoughnessMaterial(
@@ -806,7 +824,10 @@ def test_sh_with_extracted_lights() -> None:
         irradiance=lighting,
         dfg_table=table,
     )
-    np.testing.assert_allclose(out, np.maximum(got[:4], 0) / np.pi, rtol=1e-5)
+    # float32 SH irradiance over pi, composed two ways: ~100 ulp (RTOL).
+    np.testing.assert_allclose(
+        out, np.maximum(got[:4], 0) / np.pi, rtol=rtol(np.float32)
+    )
     for bad in (0, 16 * 32):
         with pytest.raises(ValueError, match="num_lights"):
             ibl.sh_project_with_lights(env, num_lights=bad)

@@ -42,4 +42,5 @@ def test_renderer_default_table_is_the_shipped_one_and_survives_jit():
     first = scale_sum(1.0)
     second = scale_sum(2.0)
     assert deferred._default_dfg_table() is ibl.shipped_dfg_table()
+    # Doubling x is exact in binary; 1e-6 (8 float32 ulp) allows a reordered sum.
     np.testing.assert_allclose(float(second), 2.0 * float(first), rtol=1e-6)

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _tolerances import rtol, transform_rtol
 from conftest import BATCH_SHAPES
 
 from jaxpbr import brdf, ibl, sampling
@@ -242,6 +243,8 @@ def test_texel_placement() -> None:
             ibl.dfg_roughness_nodes(**layout), t.row_perceptual_roughness
         )
     u_5 = (np.arange(5) + 0.5) / 5
+    # The same float64 expressions on both sides (or one rounding apart): 1e-15 is
+    # 4.5 ulp.
     np.testing.assert_allclose(
         ibl.dfg_n_dot_v_nodes(size=5, sampling="centre", n_dot_v_axis="linear"),
         u_5,
@@ -294,6 +297,8 @@ def test_e_avg_is_the_integral_of_the_interpolant(texels: str, axis: str) -> Non
 
 
 def test_quadrature_hand_derived_values(x64: None) -> None:
+    # Gauss-Legendre integrates the Lambert integrand (a polynomial) exactly: only the
+    # float64 rounding of the weighted sum is left, a few hundred ulp at most.
     np.testing.assert_allclose(_quadrature(_lambert, 0.3), 1.0, rtol=1e-13)
     # White GGX at alpha = 1, normal incidence: D = 1 / pi, G2 / (4 n.l) with
     # Lambda(n) = 0 gives E = int_0^1 2 x / (x + 1) dx = 2 - 2 ln 2 ... times 1/2:
@@ -317,6 +322,7 @@ def test_monte_carlo_samplers(x64: None) -> None:
     want = np.asarray(_ggx_quadrature(mu, alpha))
     pts = sampling.sobol_2d(1 << 14, dtype=jnp.float64)
     got = _ggx_monte_carlo(mu, pts, alpha)
+    # Sobol' (2^14 points) against the quadrature: measured 4.0e-5, a margin of 5.
     np.testing.assert_allclose(got, want, atol=2e-4)
     # Random points: unbiased within five standard errors (the weight G2/G1 F
     # of the VNDF estimator lies in [0, 1], so its std is <= 1/2).
@@ -565,8 +571,13 @@ def test_compensated_albedos_are_exact_for_white(table: ibl.DFGTable) -> None:
     mu = jnp.linspace(0.0, 1.0, 11)
     pr = jnp.linspace(0.0, 1.0, 11)[:, None]
     albedos, (scale, bias) = _white_albedos(table, mu, pr)
+    # White is compensated to 1 exactly in real arithmetic; float32 lookups, ratios and
+    # products of order-one values leave ~100 ulp of 1 (RTOL's 1e-5, in absolute).
     for mode in ("kulla_conty2017", "filament"):
-        np.testing.assert_allclose(albedos[mode], 1.0, atol=1e-5, err_msg=mode)
+        np.testing.assert_allclose(
+            albedos[mode], 1.0, atol=rtol(np.float32), err_msg=mode
+        )
+    # The uncompensated albedo is scale + bias, one float32 addition apart: 8 ulp.
     np.testing.assert_allclose(albedos["none"][..., 0], scale + bias, rtol=1e-6)
 
 
@@ -586,6 +597,8 @@ def test_average_fresnel_against_quadrature(x64: None) -> None:
 def test_kulla_conty_lobe_is_reciprocal(table: ibl.DFGTable) -> None:
     a = ibl.kulla_conty_lobe(table, 0.2, 0.7, 0.6)
     b = ibl.kulla_conty_lobe(table, 0.7, 0.2, 0.6)
+    # Reciprocity: the lobe's formula is symmetric in its two cosines, so the calls
+    # differ only in the order of float32 operations, a rounding or so (1e-7 ~ 1 ulp).
     np.testing.assert_allclose(a, b, rtol=1e-7)
     assert float(ibl.kulla_conty_lobe(table, 0.0, 0.7, 0.6)) == 0.0
     assert float(ibl.kulla_conty_lobe(table, 0.5, 0.7, 0.0)) >= 0.0
@@ -626,6 +639,7 @@ def test_evaluate_options(small_table: ibl.DFGTable) -> None:
     shaded = brdf.shade_punctual(
         m, n, v, l, jnp.ones(3), multiple_scattering="filament", dfg_table=small_table
     )
+    # shade_punctual is the lobe times n.l times white light: 8 float32 ulp (1e-6).
     np.testing.assert_allclose(shaded, fil * l[2], rtol=1e-6)
     with pytest.raises(ValueError, match="needs a dfg_table"):
         brdf.evaluate(m, n, v, l, multiple_scattering="filament")
@@ -663,11 +677,13 @@ def test_lookup_broadcasts_and_jit_equals_eager(
     eager = ibl.lookup_dfg(small_table, mu, pr)
     jitted = jax.jit(ibl.lookup_dfg)(small_table, mu, pr)
     assert eager[0].shape == shape
-    np.testing.assert_allclose(eager, jitted, rtol=1e-6)
+    np.testing.assert_allclose(eager, jitted, rtol=transform_rtol(eager[0]))
     flat = jax.vmap(ibl.lookup_dfg, in_axes=(None, 0, 0))(
         small_table, mu.reshape(-1), pr.reshape(-1)
     )
-    np.testing.assert_allclose(flat[0], eager[0].reshape(-1), rtol=1e-6)
+    np.testing.assert_allclose(
+        flat[0], eager[0].reshape(-1), rtol=transform_rtol(eager[0])
+    )
     # One roughness for many cosines.
     assert ibl.lookup_dfg(small_table, jnp.zeros((4, 5)), jnp.zeros((1, 5)))[
         0

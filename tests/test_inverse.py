@@ -97,8 +97,10 @@ def _check_recovered(result, truth):
 
 def test_image_loss_by_hand():
     a, b = jnp.full((2, 3, 3), 0.5), jnp.full((2, 3, 3), 0.25)
+    # 0.0625 is exact in binary: pytest.approx's rel 1e-6 (8 float32 ulp) is slack.
     assert float(inverse.image_loss(a, b)) == pytest.approx(0.0625)
     log = float(inverse.image_loss(a, b, space="log"))
+    # float32 logs of 0.5 + 1 and 0.25 + 1, squared: a few ulp; rel 1e-6 is 8.
     assert log == pytest.approx((math.log(1.5) - math.log(1.25)) ** 2, rel=1e-6)
     # A mask weights pixels: the masked-out pixels' huge error does not count.
     mask = jnp.zeros((2, 3)).at[0, 0].set(2.0).at[1, 2].set(1.0)
@@ -113,6 +115,7 @@ def test_image_loss_by_hand():
             jnp.clip(tonemap.tonemap(k * x, method="hable"), 0.0, 1.0)
         )
 
+    # The same float32 display transform composed two ways: approx's rel 1e-6, 8 ulp.
     assert float(shown) == pytest.approx(float(jnp.mean((view(a) - view(b)) ** 2)))
 
 

@@ -223,6 +223,7 @@ def test_hdr_channel_order(tmp_path: Path) -> None:
 
 def test_extension_is_case_insensitive(tmp_path: Path) -> None:
     path = jio.write_png(tmp_path / "UPPER.PNG", RGB_IMAGE)
+    # 8-bit PNG: each channel rounds to the nearest of 256 codes, half a step.
     np.testing.assert_allclose(jio.read_image(path), RGB_IMAGE, atol=0.5 / 255)
     path = jio.write_exr(tmp_path / "UPPER.EXR", RGB_IMAGE)
     np.testing.assert_array_equal(jio.read_image(path), RGB_IMAGE)
@@ -720,6 +721,7 @@ def test_cube_lut_1d_grey_axis(tmp_path: Path) -> None:
     )
     x, y = jio.read_cube_lut(tmp_path / "a.cube")
     assert x.dtype == np.float32 and y.shape == (33, 3)
+    # Decimal text parsed to float32: half an ulp; 1e-6 is 8 ulp.
     np.testing.assert_allclose(x, np.linspace(0.0, 16.0, 33), rtol=1e-6)
     # .cube stores 7 decimals: the table comes back to 5e-8.
     np.testing.assert_allclose(y, np.repeat(table[:, None], 3, axis=1), atol=1e-7)
@@ -732,6 +734,7 @@ def test_cube_lut_3d_diagonal_is_exact_at_nodes(tmp_path: Path) -> None:
     colour.write_LUT(colour.LUT3D(table), tmp_path / "b.cube")
     x, y = jio.read_cube_lut(tmp_path / "b.cube")
     nodes = np.linspace(0.0, 1.0, 9)
+    # .cube text parsed to float32: half an ulp of values <= 1 (6e-8), under 1e-7.
     np.testing.assert_allclose(x, nodes, atol=1e-7)
     np.testing.assert_allclose(
         y, np.stack([nodes**0.5, nodes, nodes**2], -1), atol=1e-7

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from _optimized import optimized_jit
-from _tolerances import MONTE_CARLO_SIGMAS
+from _tolerances import MONTE_CARLO_SIGMAS, rtol
 from conftest import BATCH_SHAPES
 
 from jaxpbr import ltc
@@ -167,6 +167,8 @@ def test_horizon_clipping_equals_the_clipped_polygon() -> None:
     for m in (jnp.asarray(IDENTITY, jnp.float32), minv):
         a = ltc.polygon_integral(m, full, double_sided=True)
         b = ltc.polygon_integral(m, upper, double_sided=True)
+        # The clipped polygon's integral is the whole one's: float32 edge sums in other
+        # orders, a few ulp (1e-6 = 8 ulp).
         np.testing.assert_allclose(float(a), float(b), rtol=1e-6)
     below = full - jnp.array([[0.0, 0.0, 2.0]])
     assert float(ltc.polygon_integral(minv, below, double_sided=True)) == 0.0
@@ -224,7 +226,8 @@ def test_shade_jit_vmap_and_batch_shapes() -> None:
     table = ltc.shipped_table()
     light, args = _scene(())
     eager = ltc.shade_area_light(table, light, *args)
-    np.testing.assert_allclose(_SHADE(table, light, *args), eager, rtol=1e-5)
+    # jit against eager over a whole shading program: RTOL's ~100 ulp (not TRANSFORM's).
+    np.testing.assert_allclose(_SHADE(table, light, *args), eager, rtol=rtol(eager))
     for batch in BATCH_SHAPES[1:]:
         light, args = _scene(batch)
         out = _SHADE(table, light, *args)
@@ -498,6 +501,7 @@ def test_refit_reproduces_shipped_cells() -> None:
         np.testing.assert_allclose(
             out["magnitude"][k], table.magnitude[i, j], rtol=MAGNITUDE_RTOL
         )
+        # atol 1e-5 for fit errors near zero, where REFIT_RTOL alone asks for rounding.
         np.testing.assert_allclose(
             out["error"][k], table.error[i, j], rtol=REFIT_RTOL, atol=1e-5
         )

@@ -110,6 +110,7 @@ def test_cells_tile_the_polygon(x64: None, sides: int) -> None:
     assert cells.shape == (len(polygons), count, 4 if sides == 4 else 3, 3)
     whole = ltc.polygon_integral(m, corners, double_sided=True)
     parts = ltc.polygon_integral(m[:, None], cells, double_sided=True)
+    # atol 1e-15: a floor for integrals that are zero, a few float64 ulp of 1.
     np.testing.assert_allclose(
         jnp.sum(parts, axis=-1), whole, rtol=TILING_RTOL, atol=1e-15
     )

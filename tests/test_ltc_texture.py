@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _tolerances import MONTE_CARLO_SIGMAS
+from _tolerances import MONTE_CARLO_SIGMAS, transform_atol, transform_rtol
 from conftest import BATCH_SHAPES
 from jaxtyping import TypeCheckError
 
@@ -248,7 +248,12 @@ def test_prefilter_jit_and_num_levels() -> None:
     eager = lt.prefilter_light_texture(image, num_levels=3)
     jitted = jax.jit(lambda x: lt.prefilter_light_texture(x, num_levels=3))(image)
     assert eager.num_levels == 3
-    np.testing.assert_allclose(jitted.levels, eager.levels, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(
+        jitted.levels,
+        eager.levels,
+        rtol=transform_rtol(eager.levels),
+        atol=transform_atol(eager.levels),
+    )
     one = lt.prefilter_light_texture(image, num_levels=1)
     np.testing.assert_array_equal(np.asarray(one.levels[0]), image)
 
@@ -278,6 +283,7 @@ def test_constant_texture_reproduces_shade_area_light() -> None:
     spec, total, want_spec, want_total = both(light, *args)
     assert spec.shape == total.shape == (*batch, 3)
     for got, want in ((spec, want_spec), (total, want_total)):
+        # atol 1e-9: a floor for unlit outputs (zero), far below any lit value.
         np.testing.assert_allclose(
             got, np.asarray(want) * constant, rtol=CONSTANT_RTOL, atol=1e-9
         )
@@ -367,6 +373,7 @@ def test_jit_vmap_and_batch_shapes() -> None:
 
     jitted, mapped, shared, wide, spec = compiled(tex, light, *args, albedo)
     assert jitted.shape == wide.shape == (3, 1, 2, 3) and jitted.dtype == jnp.float32
+    # vmap and shared inputs against jit over a whole shading program: RTOL's ~100 ulp.
     np.testing.assert_allclose(mapped, jitted, rtol=1e-5, atol=1e-8)
     np.testing.assert_allclose(shared[0, 0, 0], jitted[0, 0, 0], rtol=1e-5)
     # Eager (op by op, slow under the test run's type checking): the specular

@@ -650,6 +650,7 @@ def test_star_discrepancy_estimator() -> None:
         for x in t
         for y in t
     )
+    # The same float64 maximum found two ways: pytest.approx's rel 1e-6 is generous.
     assert star_discrepancy(grid) == pytest.approx(brute)
 
 
@@ -721,6 +722,7 @@ def test_orthonormal_basis_is_right_handed_orthonormal(float_dtype: type) -> Non
     n = jnp.asarray(frame_normals(), float_dtype)
     t, b = J.orthonormal_basis(n)
     assert t.dtype == b.dtype == float_dtype
+    # A frame from a division and square roots, then products: 10x the closed form.
     tol = 10 * atol(t)
     for x, y, want in [(t, t, 1), (b, b, 1), (t, b, 0), (t, n, 0), (b, n, 0)]:
         np.testing.assert_allclose(jnp.sum(x * y, axis=-1), want, atol=tol)
@@ -732,6 +734,7 @@ def test_local_world_round_trip() -> None:
     x = jnp.asarray(random_unit_vectors(81, len(n), upper=False), jnp.float32)
     local = J.world_to_local(x, n)
     np.testing.assert_allclose(local[..., 2], jnp.sum(x * n, axis=-1), atol=atol(x))
+    # world -> local -> world: two frame products, ten times the closed form.
     np.testing.assert_allclose(J.local_to_world(local, n), x, atol=10 * atol(x))
     z = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), n.shape)
     np.testing.assert_allclose(J.local_to_world(z, n), n, atol=atol(x))

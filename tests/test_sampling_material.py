@@ -15,7 +15,7 @@ from _chi_square import (
     sphere_bin_probabilities,
     theta_edges_equal_solid_angle,
 )
-from _tolerances import MONTE_CARLO_SIGMAS
+from _tolerances import MONTE_CARLO_SIGMAS, atol, rtol
 from test_sampling import QUAD_ORDER_REFLECTED, float64_pdf, view
 
 from jaxpbr import brdf, ibl, sampling
@@ -75,8 +75,9 @@ def test_returned_pdf_is_pdf_material() -> None:
     v = jnp.asarray(view(CASES[0][3]), jnp.float32)
     u = uniform3(2, 4096)
     l, pdf = sampling.sample_material(u, m, Z, v)
+    # The sampler's pdf and pdf_material, the same float32 terms composed two ways.
     np.testing.assert_allclose(
-        pdf, sampling.pdf_material(m, Z, v, l), rtol=1e-5, atol=1e-6
+        pdf, sampling.pdf_material(m, Z, v, l), rtol=rtol(pdf), atol=atol(pdf)
     )
 
 
@@ -110,6 +111,7 @@ def test_specular_probability_bounds_and_metal() -> None:
         base_color=jnp.zeros(3), metallic=1.0, perceptual_roughness=0.5
     )
     lo = sampling.MIN_LOBE_PROBABILITY
+    # pytest.approx's default, rel 1e-6: 8 float32 ulp of 1 - lo, computed in float32.
     assert float(sampling.specular_probability(metal, 0.5)) == pytest.approx(1 - lo)
     # A black metal has no albedo at all: no NaN, a probability inside the bounds.
     p = float(sampling.specular_probability(black, 1.0))

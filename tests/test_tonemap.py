@@ -150,6 +150,7 @@ def _agx_grey_reference(
 @pytest.mark.parametrize("v", [0.01, 0.18, 1.0, 10.0, 1e3])
 def test_agx_grey_axis_matches_definition(x64: None, v: float) -> None:
     got = np.asarray(tonemap.agx(grey(v)))
+    # The rounded matrix's 1e-4 off grey (docstring above): measured 1.0e-4, margin 2.
     np.testing.assert_allclose(got, _agx_grey_reference(v), rtol=2e-4)
     # Punchy on grey (section 7): power 1.35, saturation 1.4.
     got = np.asarray(tonemap.agx_punchy(grey(v)))
@@ -180,6 +181,8 @@ def test_agx_deep_toe_is_documented(x64: None) -> None:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_zero_maps_to_black(name: str) -> None:
+    # AgX's fit is 0.002857 at 0, 0.002857^2.2 = 2.5e-6 display-linear; with the golden
+    # look 6.2e-5 (measured, float32); the other curves give 0 exactly.
     y = tonemap.TONEMAPPERS[name](jnp.zeros(3))
     assert float(jnp.max(jnp.abs(y))) <= 1e-3
 
@@ -234,6 +237,7 @@ def test_pbr_neutral_is_offset_in_its_linear_range(x64: None) -> None:
 
 
 def test_reinhard_extended_tends_to_reinhard(x64: None) -> None:
+    # The white point's term x / w^2 is below 1e-14 relative for x <= 100, w = 1e8.
     x = jnp.repeat(jnp.asarray(np.geomspace(1e-3, 1e2, 64))[:, None], 3, axis=-1)
     np.testing.assert_allclose(
         tonemap.reinhard_extended(x, white_point=1e8), tonemap.reinhard(x), rtol=1e-12
@@ -281,7 +285,9 @@ def test_narkowicz_round_trip(float_dtype: type) -> None:
 
 def test_narkowicz_inverse_of_one_is_where_the_curve_clips(x64: None) -> None:
     x1 = tonemap.aces_narkowicz2016_inverse(jnp.ones(3))
-    np.testing.assert_allclose(tonemap.aces_narkowicz2016(x1), np.ones(3), rtol=1e-12)
+    np.testing.assert_allclose(
+        tonemap.aces_narkowicz2016(x1), np.ones(3), rtol=rtol(np.float64)
+    )
 
 
 # Peak below which test_pbr_neutral_round_trip compares absolutely (the black row).
@@ -306,6 +312,7 @@ def test_pbr_neutral_round_trip(float_dtype: type) -> None:
 
 
 def test_pbr_neutral_inverse_below_shoulder_is_exact(x64: None) -> None:
+    # A float64 quadratic and its root: ~50 ulp of values <= 1 (2.2e-16 each).
     y = jax.random.uniform(jax.random.key(4), (256, 3), jnp.float64, 0.0, 0.76)
     np.testing.assert_allclose(
         tonemap.pbr_neutral(tonemap.pbr_neutral_inverse(y)), y, rtol=0, atol=1e-14

@@ -326,6 +326,8 @@ def test_mesh_silhouette_gradient_matches_finite_differences():
     out, white, tid = jax.jit(image)(jnp.array([1.0, 1.0 + h, 1.0 - h], jnp.float32))
     sums = np.asarray(out).sum(axis=(1, 2, 3))
     fd = (sums[1] - sums[2]) / (2.0 * h)
+    # Central difference (h = 0.03) of a pixel-quantised image sum against the analytic
+    # silhouette gradient: measured 1.2e-3 relative, a margin of 17.
     np.testing.assert_allclose(grad, fd, rtol=0.02)
     covered = np.asarray(tid[0]) >= 0
     changed = (np.asarray(out[0]) != np.asarray(white[0]))[..., 0]

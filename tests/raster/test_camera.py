@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _tolerances import atol, rtol
+from _tolerances import atol, rtol, transform_atol
 from scipy.spatial.transform import Rotation
 
 from jaxpbr import raster
@@ -23,6 +23,8 @@ def test_look_at_is_rigid_and_maps_eye_and_target():
     target = jnp.array([-1.0, 0.5, -2.0])
     v = raster.look_at(eye, target, jnp.array([0.0, 1.0, 0.0]))
     r = np.asarray(v)[:3, :3]
+    # look_at normalises and crosses vectors (~30 float32 operations per entry) and
+    # r @ r.T sums three products more: ten times the closed-form tolerance.
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=10 * atol(v))
     np.testing.assert_allclose(np.linalg.det(r), 1.0, rtol=10 * rtol(v))
     out = _apply(v, np.stack([eye, target]))
@@ -37,7 +39,7 @@ def test_look_at_up_is_plus_y():
         jnp.array([0.0, 0.0, 5.0]), jnp.zeros(3), jnp.array([0.0, 2.0, 0.3])
     )
     out = _apply(v, np.array([[0.0, 1.0, 0.0]]))
-    assert out[0, 1] > 0.99 and abs(out[0, 0]) < 1e-6
+    assert out[0, 1] > 0.99 and abs(out[0, 0]) < atol(out)
 
 
 def test_perspective_maps_near_far_and_fov():
@@ -59,8 +61,9 @@ def test_perspective_maps_near_far_and_fov():
 def test_orthographic_maps_box_to_cube():
     p = raster.orthographic(-2.0, 4.0, -1.0, 3.0, 1.0, 11.0)
     corners = np.array([[-2, -1, -1.0], [4, 3, -11.0]])
+    # Entries of order 1-10 through one float32 4x4 product: a few ulp of 1.
     np.testing.assert_allclose(
-        _apply(p, corners), [[-1, -1, -1, 1], [1, 1, 1, 1]], atol=1e-6
+        _apply(p, corners), [[-1, -1, -1, 1], [1, 1, 1, 1]], atol=atol(np.float32)
     )
 
 
@@ -110,10 +113,10 @@ def test_axis_angle_matrix_matches_scipy_and_is_a_rotation():
     r = axes * angles[:, None]
     m = np.asarray(raster.axis_angle_matrix(jnp.asarray(r, jnp.float32)))
     ref = Rotation.from_rotvec(r).as_matrix()
-    np.testing.assert_allclose(m, ref, atol=1e-6)
+    np.testing.assert_allclose(m, ref, atol=atol(m))
     eye = np.broadcast_to(np.eye(3), m.shape)
-    np.testing.assert_allclose(m @ np.swapaxes(m, -1, -2), eye, atol=1e-6)
-    np.testing.assert_allclose(np.linalg.det(m), 1.0, atol=1e-6)
+    np.testing.assert_allclose(m @ np.swapaxes(m, -1, -2), eye, atol=atol(m))
+    np.testing.assert_allclose(np.linalg.det(m), 1.0, atol=atol(m))
 
 
 def test_axis_angle_gradient_is_smooth_through_zero():
@@ -141,6 +144,9 @@ def test_axis_angle_gradient_is_smooth_through_zero():
                 raster.axis_angle_matrix((t + h) * a64)
                 - raster.axis_angle_matrix((t - h) * a64)
             ) / (2 * h)
+        # Central difference, float64, h = 1e-3: truncation h^2 max|R'''| / 6 <= 3.3e-7
+        # (entries are sines and cosines of t, |R'''| <= 2), plus jacfwd's float32
+        # rounding, a few ulp of 1 (~1e-6): within 1e-5 with a margin of ~7.
         np.testing.assert_allclose(d, np.asarray(fd), atol=1e-5)
 
 
@@ -149,13 +155,18 @@ def test_rigid_transform_rotates_then_translates_and_batches():
     t = jnp.array([1.0, 2.0, 3.0])
     m = raster.rigid_transform(r, t)
     assert m.shape == (2, 4, 4)
+    # Coordinates of order 1-3 through one float32 4x4 product: a few ulp of 1.
     p = _apply(m, [[1.0, 0.0, 0.0]])
-    np.testing.assert_allclose(p[0, 0], [1.0, 3.0, 3.0, 1.0], atol=1e-6)
-    np.testing.assert_allclose(p[1, 0], [2.0, 2.0, 3.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(p[0, 0], [1.0, 3.0, 3.0, 1.0], atol=atol(np.float32))
+    np.testing.assert_allclose(p[1, 0], [2.0, 2.0, 3.0, 1.0], atol=atol(np.float32))
     jitted = jax.jit(raster.rigid_transform)(r, t)
-    np.testing.assert_allclose(np.asarray(jitted), np.asarray(m), atol=1e-7)
+    np.testing.assert_allclose(
+        np.asarray(jitted), np.asarray(m), atol=transform_atol(m)
+    )
     vmapped = jax.vmap(raster.rigid_transform, in_axes=(0, None))(r, t)
-    np.testing.assert_allclose(np.asarray(vmapped), np.asarray(m), atol=1e-7)
+    np.testing.assert_allclose(
+        np.asarray(vmapped), np.asarray(m), atol=transform_atol(m)
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -209,9 +220,9 @@ def test_look_at_fallbacks_under_jit_are_rigid_with_finite_gradients() -> None:
         assert np.isfinite(np.asarray(g)).all()
     r = v[:, :3, :3]
     np.testing.assert_allclose(
-        r @ np.swapaxes(r, -1, -2), np.broadcast_to(np.eye(3), r.shape), atol=1e-6
+        r @ np.swapaxes(r, -1, -2), np.broadcast_to(np.eye(3), r.shape), atol=atol(r)
     )
-    np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=atol(r))
     # eye == target: looks along -z with up +y (the identity rotation); the eye
     # is still mapped to the origin.
     np.testing.assert_allclose(r[0], np.eye(3), atol=1e-7)
@@ -326,13 +337,14 @@ def test_orthographic_rejects_and_falls_back_on_zero_extents() -> None:
 
     p, grads = jax.jit(matrices_and_gradients)(bounds)
     assert all(np.isfinite(np.asarray(g)).all() for g in grads)
+    # Corners of order 1-10 through one float32 4x4 product: a few ulp of 1.
     np.testing.assert_allclose(
         _apply(p[0], [[2.0, -1.0, 0.0], [4.0, 1.0, -10.0]]),
         [[-1, -1, -1, 1], [1, 1, 1, 1]],
-        atol=1e-6,
+        atol=atol(np.float32),
     )
     np.testing.assert_allclose(
         _apply(p[1], [[-1.0, 1.0, -4.0], [1.0, 3.0, -6.0]]),
         [[-1, -1, -1, 1], [1, 1, 1, 1]],
-        atol=1e-6,
+        atol=atol(np.float32),
     )

@@ -11,6 +11,7 @@ import jax.test_util
 import numpy as np
 import pytest
 from _raster_scenes import ndc_to_clip, pixel_centres
+from _tolerances import transform_atol, transform_rtol
 
 from jaxpbr import raster
 
@@ -37,6 +38,8 @@ def test_affine_attribute_is_exact_with_constant_derivatives():
     attr = jnp.asarray(np.stack([3 * v[:, 0] + 1, -2 * v[:, 1]], -1), jnp.float32)
     out = raster.interpolate(attr, vis, tris)
     X, Y = pixel_centres(h, w)
+    # Exact in real arithmetic; float32 barycentrics of values up to 4 (ulp 4.8e-7).
+    # Measured 2.4e-7 for the values, 6e-8 for the derivatives: 1e-5 is ~40x that.
     np.testing.assert_allclose(
         np.asarray(out.values), np.stack([3 * X + 1, -2 * Y], -1), atol=1e-5
     )
@@ -70,6 +73,9 @@ def test_perspective_correct_and_derivatives_match_analytic():
     eps = 1e-3
     want = point(px, py)
     want_dx = (point(px + eps, py) - point(px - eps, py)) / (2 * eps)
+    # Against float64 ray-plane points: float32 perspective-correct barycentrics,
+    # measured 3.8e-7 (margin 80); derivatives also carry the central difference's
+    # h^2 f''' / 6 (h = 1e-3 px: negligible) and measure 4.5e-7 (margin 20 on atol).
     want_dy = (point(px, py + eps) - point(px, py - eps)) / (2 * eps)
     np.testing.assert_allclose(
         np.asarray(out.values)[covered], want[covered], atol=3e-5
@@ -92,6 +98,8 @@ def test_attributes_broadcast_over_views():
     a = raster.interpolate(shared, vis, tris)
     b = raster.interpolate(per_view, vis, tris)
     assert a.values.shape == b.values.shape == (2, *RES, 3)
+    # A shared attribute and its per-view copy (or double, exact in binary) run the
+    # same float32 program: measured equal; 1e-6 is 8 ulp.
     np.testing.assert_allclose(
         np.asarray(b.values[0]), np.asarray(a.values[0]), rtol=1e-6
     )
@@ -127,4 +135,6 @@ def test_jit_matches_eager():
     eager = raster.interpolate(a, vis, tris)
     jitted = jax.jit(raster.interpolate)(a, vis, tris)
     for x, y in zip(jax.tree.leaves(eager), jax.tree.leaves(jitted), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(
+            np.asarray(x), np.asarray(y), rtol=transform_rtol(x), atol=transform_atol(x)
+        )

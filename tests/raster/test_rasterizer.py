@@ -305,8 +305,13 @@ def test_clip_coordinates_of_any_magnitude_give_the_same_image():
     for k in range(1, scales.shape[0]):
         np.testing.assert_array_equal(tid[k], tid[0])
         for leaf in jax.tree.leaves(vis)[1:]:
+            # Clip coordinates scaled by k are the same points: equal in real
+            # arithmetic; float32 edge functions of scaled inputs: the closed form's.
             np.testing.assert_allclose(
-                np.asarray(leaf)[k], np.asarray(leaf)[0], rtol=1e-5, atol=1e-6
+                np.asarray(leaf)[k],
+                np.asarray(leaf)[0],
+                rtol=rtol(np.float32),
+                atol=atol(np.float32),
             )
 
 
@@ -509,6 +514,8 @@ def test_dtype_is_preserved(float_dtype):
     inside = X + Y < 0
     want = np.stack([-(X + Y) / 2, (X + 1) / 2, (Y + 1) / 2], -1)
     got = np.asarray(vis.barycentrics)
+    # Edge functions over their sum: a few float32 operations, with cancellation at
+    # pixel centres near an edge: ten times the closed-form tolerance.
     np.testing.assert_allclose(got[inside], want[inside], atol=10 * atol(got))
 
 

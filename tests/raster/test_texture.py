@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _tolerances import atol, rtol, transform_rtol
 from jax.test_util import check_grads
 
 from jaxpbr import color
@@ -93,8 +94,11 @@ def test_mip_chain_shapes_and_box_filter_preserve_the_mean() -> None:
         for (h0, w0), (h1, w1) in zip(mips.shapes, mips.shapes[1:], strict=False):
             assert (h1, w1) == (max(1, h0 // 2), max(1, w0 // 2))
         for k in range(mips.num_levels):
+            # Box-filter mips keep the mean: float32 2x2 block sums, ~100 ulp (RTOL).
             np.testing.assert_allclose(
-                np.asarray(mips.level(k)).mean((0, 1)), image.mean((0, 1)), rtol=1e-5
+                np.asarray(mips.level(k)).mean((0, 1)),
+                image.mean((0, 1)),
+                rtol=rtol(np.float32),
             )
     # An even level is the plain 2x2 mean.
     mips = tex.build_mips(rng.uniform(0, 1, (H, W, 2)).astype(np.float32))
@@ -181,7 +185,8 @@ def test_texture_transform_matrix_matches_the_extension() -> None:
     uv = _uv(5, 3, 0.2, 0.4)
     got = _texture(image, uv, transform=m)
     moved = (np.c_[uv, np.ones(5)] @ m.T)[:, :2].astype(np.float32)
-    np.testing.assert_allclose(got, _texture(image, moved), rtol=1e-5)
+    # The transform applied in float64 then rounded, or in float32: ~100 ulp (RTOL).
+    np.testing.assert_allclose(got, _texture(image, moved), rtol=rtol(np.float32))
 
 
 def test_jit_equals_eager_and_vmap_equals_broadcasting() -> None:
@@ -196,9 +201,11 @@ def test_jit_equals_eager_and_vmap_equals_broadcasting() -> None:
         )
 
     eager = f(mips, uv, du, dv)
-    np.testing.assert_allclose(jax.jit(f)(mips, uv, du, dv), eager, rtol=1e-6)
+    np.testing.assert_allclose(
+        jax.jit(f)(mips, uv, du, dv), eager, rtol=transform_rtol(eager)
+    )
     mapped = jax.vmap(f, in_axes=(None, 0, 0, 0))(mips, uv, du, dv)
-    np.testing.assert_allclose(mapped, eager, rtol=1e-6)
+    np.testing.assert_allclose(mapped, eager, rtol=transform_rtol(eager))
     assert eager.shape == (3, 4, 2)
 
 
@@ -303,6 +310,7 @@ def test_generated_tangents_are_orthonormal_with_right_handedness() -> None:
     for mirror, want_w in ((False, 1.0), (True, -1.0)):
         p, n, uv, tris = _grid(mirror)
         t = np.asarray(_generate_tangents(p, n, uv, tris))
+        # float32 cross products and normalisations of grid vectors: ~100 ulp of 1.
         np.testing.assert_allclose(np.linalg.norm(t[:, :3], axis=-1), 1.0, rtol=1e-5)
         np.testing.assert_allclose(np.sum(t[:, :3] * n, -1), 0.0, atol=1e-5)
         np.testing.assert_array_equal(t[:, 3], want_w)
@@ -334,7 +342,8 @@ def test_apply_normal_map() -> None:
     n = np.array([0.0, 0.0, 1.0], np.float32)
     t = np.array([1.0, 0.0, 0.0, 1.0], np.float32)
     flat = _apply_normal_map(np.array([0.5, 0.5, 1.0], np.float32), n, t)
-    np.testing.assert_allclose(flat, [0.0, 0.0, 1.0], atol=1e-6)
+    # The flat normal (0.5, 0.5, 1) decodes to +z: a few float32 ulp of 1 (ATOL).
+    np.testing.assert_allclose(flat, [0.0, 0.0, 1.0], atol=atol(flat))
     # Green up: +Y of the map is b = w (n x t) = +y here, -y when w = -1.
     up = np.array([0.5, 1.0, 0.5], np.float32)
     np.testing.assert_allclose(_apply_normal_map(up, n, t), [0, 1, 0], atol=1e-6)
