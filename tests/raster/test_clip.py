@@ -86,17 +86,17 @@ def test_batch_matches_single():
 def test_indexed_clipping_matches_clip_near_plane():
     # The rasteriser's index form (new vertices on the plane, original vertices
     # kept by index) must describe the same triangles as the public function.
-    from jaxpbr.raster.clip import _clip_indexed
-
     rng = np.random.default_rng(3)
     c = jnp.asarray(rng.normal(size=(9, 4)) + np.array([0, 0, 0, 0.5]), jnp.float32)
     tris = jnp.asarray(rng.permuted(np.tile(np.arange(9), (12, 1)), axis=1)[:, :3])
     tris = tris.astype(jnp.int32)
-    new, sub, valid = jax.jit(_clip_indexed)(c, tris)
+    new, sub, valid = jax.jit(raster.clip_near_plane_indexed)(c, tris)
     public = _clip(c, tris)
     np.testing.assert_array_equal(np.asarray(valid), np.asarray(public.valid))
     positions = np.concatenate([np.asarray(c), np.asarray(new)])[np.asarray(sub)]
     v = np.asarray(valid)
+    # The indexed and public paths interpolate the same clipped edges in float32:
+    # 8 ulp relative, and ATOL-sized absolute for coordinates crossing zero.
     np.testing.assert_allclose(
         positions[v], np.asarray(public.clip_positions)[v], rtol=1e-6, atol=1e-6
     )
