@@ -25,6 +25,7 @@ nav:
   - Compilation cache: compilation_cache.md
   - Compile time: compile_time.md
   - Error handling: error_handling.md
+  - Changelog: changelog.md
   - API:
       - jaxpbr.brdf: api/brdf.md
       - jaxpbr.sampling: api/sampling.md

@@ -229,10 +229,12 @@ view = (eye - position) / jnp.linalg.norm(eye - position, axis=-1, keepdims=True
 normal = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), position.shape)
 pr_img = jnp.asarray(np.broadcast_to(np.linspace(0.2, 0.8, IMAGE), (IMAGE, IMAGE)), f32)
 f0 = jnp.broadcast_to(jnp.array([0.95, 0.64, 0.54]), position.shape)  # copper
+# The front face (the side its corners turn counter-clockwise, u x v) faces the
+# plane: u x v = (0, -0.9, -1.2).
 quad = ltc.quad_light(
     jnp.array([0.0, 1.0, 1.2]),
     jnp.array([1.5, 0.0, 0.0]),
-    jnp.array([0.0, 0.8, -0.6]),
+    jnp.array([0.0, -0.8, 0.6]),
     jnp.full((3,), 4.0),
 )
 t0 = time.perf_counter()
@@ -240,6 +242,9 @@ img = jax.block_until_ready(
     jax.jit(ltc.shade_area_light)(table, quad, position, normal, view, pr_img, f0)
 )
 print(f"LTC image {IMAGE}x{IMAGE}: {time.perf_counter() - t0:.2f} s (with compile)")
+lit_fraction = float(np.mean(np.asarray(img)[..., 0] > 0))
+print(f"lit pixels: {lit_fraction:.0%}")
+assert lit_fraction > 0.5, "the light should face the plane"
 img_ref = ltc.area_light_reference(
     jax.random.key(1), quad, position, normal, view, pr_img, f0, num_samples=IMAGE_MC
 ).radiance
@@ -327,6 +332,7 @@ for col, name in enumerate(images):
         axes[row, col].grid(False)
     got, ref = np.asarray(images[name]), np.asarray(refs[name].radiance)
     lit = ref > 1e-3 * ref.max()
+    assert lit.any(), f"{name}: no pixel is lit"
     rel = np.abs(got - ref)[lit] / ref[lit]
     print(f"{name}: relative error over lit pixels, median {np.median(rel):.3f}")
 fig.tight_layout()
