@@ -104,6 +104,18 @@ def safe_sqrt(x: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch"]:
     return jnp.where(positive, jnp.sqrt(safe_x), jnp.zeros_like(x))
 
 
+def direction_from_cos(mu: Float[ArrayLike, "*batch"]) -> Float[Array, "*batch 3"]:
+    """The unit vector ``(sqrt(1 - mu^2), 0, mu)`` at polar cosine ``mu`` (xz-plane).
+
+    The local frame's view direction of the tables and their references (the normal
+    is +z). ``(1 - mu)(1 + mu)`` has no cancellation near ``mu = 1``, and the
+    square root's gradient is zero, not infinite, at ``|mu| = 1``.
+    """
+    mu = jnp.asarray(mu)
+    sin = safe_sqrt((1.0 - mu) * (1.0 + mu))
+    return jnp.stack([sin, jnp.zeros_like(mu), mu], axis=-1)
+
+
 def safe_normalize(a: Float[ArrayLike, "*#batch 3"]) -> Float[Array, "*batch 3"]:
     """Unit vector along ``a``; the zero vector maps to zero with a zero gradient.
 

@@ -46,7 +46,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from jaxpbr import brdf, envmap, sampling
-from jaxpbr._math import dot, safe_normalize
+from jaxpbr._math import direction_from_cos, dot, safe_normalize
 from jaxpbr.brdf._dfg import (
     DFG_VISIBILITY,
     DFGTable,
@@ -253,12 +253,6 @@ def directional_albedo(
     )
 
 
-def _view(mu: Array) -> Array:
-    # v = (sqrt(1 - mu^2), 0, mu); (1 - mu)(1 + mu) has no cancellation at mu ~ 1.
-    sin = jnp.sqrt(jnp.maximum((1.0 - mu) * (1.0 + mu), 0.0))
-    return jnp.stack([sin, jnp.zeros_like(mu), mu], axis=-1)
-
-
 # --------------------------------------------------------------------------------
 # Reference integrators
 # --------------------------------------------------------------------------------
@@ -338,7 +332,7 @@ def albedo_monte_carlo(
     batch = mu.shape if a is None else jnp.broadcast_shapes(mu.shape, a.shape)
     mu = jnp.broadcast_to(mu.astype(dtype), batch)
     shape = (*batch, pts.shape[0])
-    v = jnp.broadcast_to(_view(mu)[..., None, :], (*shape, 3))
+    v = jnp.broadcast_to(direction_from_cos(mu)[..., None, :], (*shape, 3))
     u = jnp.broadcast_to(pts.astype(dtype), (*shape, 2))
     if sampler == "vndf":
         assert a is not None
@@ -460,7 +454,7 @@ def albedo_quadrature(
     cos_t = jnp.cos(theta)
     l = jnp.stack([sin_t * jnp.cos(phi), sin_t * jnp.sin(phi), cos_t], axis=-1)
     l = l.reshape(*batch, nt * np_, 3)
-    v = jnp.broadcast_to(_view(mu)[..., None, :], l.shape)
+    v = jnp.broadcast_to(direction_from_cos(mu)[..., None, :], l.shape)
     f = jnp.asarray(lobe(v, l))
     jac = (2.0 * weight * cos_t * sin_t).reshape(*batch, nt * np_)
     return _weighted_sum(f, jac, len(batch))

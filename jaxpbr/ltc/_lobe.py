@@ -22,7 +22,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxpbr import brdf
-from jaxpbr._math import dot, safe_normalize, safe_sqrt
+from jaxpbr._math import direction_from_cos, dot, safe_normalize
 
 # Fitting quadrature: panel levels and Gauss-Legendre order. The smallest panel is
 # alpha max(mu, 1/16) / 4 >= 3.2e-5 rad wide at the minimum roughness; 18
@@ -69,14 +69,11 @@ def _quadrature(mu: Array, alpha: Array) -> tuple[Array, Array]:
     return l.reshape(-1, 3), weights.reshape(-1)
 
 
-def _view(mu: Array) -> Array:
-    s = safe_sqrt((1.0 - mu) * (1.0 + mu))
-    return jnp.stack([s, jnp.zeros_like(mu), mu], axis=-1)
-
-
 def _lobe(mu: Array, alpha: Array, l: Array) -> tuple[Array, Array]:
     """``D V (n.l)`` and ``D V F_c (n.l)`` of the default lobe at nodes ``l``."""
-    v = jnp.broadcast_to(_view(mu), jnp.broadcast_shapes(l.shape, (*mu.shape, 3)))
+    v = jnp.broadcast_to(
+        direction_from_cos(mu), jnp.broadcast_shapes(l.shape, (*mu.shape, 3))
+    )
     h = safe_normalize(v + l)
     d = brdf.ndf_ggx(h[..., 2], alpha, sin2_theta_h=h[..., 0] ** 2 + h[..., 1] ** 2)
     vis = brdf.visibility_smith_ggx_correlated(mu, l[..., 2], alpha)
