@@ -29,7 +29,6 @@ MAX_LINES = 1500
 KNOWN_LONG: dict[str, int] = {
     "jaxpbr/envmap.py": 1714,
     "jaxpbr/gltf.py": 2046,
-    "jaxpbr/sampling.py": 1592,
 }
 
 KNOWN_PRIVATE_USES: set[tuple[str, str]] = set()
@@ -160,7 +159,7 @@ def test_the_graph_is_read() -> None:
     graph, _ = _edges()
     assert "jaxpbr.brdf._dfg" in graph["jaxpbr.ibl"]
     assert "jaxpbr.ibl._prefilter" in graph["jaxpbr.ibl._split_sum"]
-    assert "jaxpbr.brdf" in graph["jaxpbr.sampling"]
+    assert "jaxpbr.brdf" in graph["jaxpbr.sampling._material"]
     assert "jaxpbr.brdf._terms" in graph["jaxpbr.brdf._model"]
     assert _may_use_private("jaxpbr.brdf._model", "jaxpbr.brdf._terms")
     assert not _may_use_private("jaxpbr.raster.rasterizer", "jaxpbr.raster.clip")

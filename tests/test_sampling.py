@@ -28,6 +28,7 @@ from _tolerances import atol, rtol
 from jax.test_util import check_grads
 
 from jaxpbr import brdf, sampling
+from jaxpbr.sampling import _sequences
 
 # --------------------------------------------------------------------------------
 # Named constants
@@ -654,7 +655,7 @@ def r2_reference(n: int, offset: float = 0.5) -> tuple[float, float]:
 def test_r2_constants_are_the_plastic_number() -> None:
     g = plastic_number()
     assert abs(g**3 - g - 1) < Decimal(10) ** -70
-    for k, (w0, w1, w2) in enumerate(sampling._R2_INCREMENTS, start=1):
+    for k, (w0, w1, w2) in enumerate(_sequences._R2_INCREMENTS, start=1):
         want = int((Decimal(2) ** 96 / g**k).to_integral_value())
         assert (w0 << 64) | (w1 << 32) | w2 == want
 
@@ -699,9 +700,9 @@ def test_sequences_lie_in_unit_square(name: str, float_dtype: type) -> None:
 def test_unit_float_conversion_stays_below_one() -> None:
     # The all-ones fraction 0.111...1 would round to 1.0 under round-to-nearest.
     ones = jnp.array([0xFFFFFFFF], jnp.uint32)
-    assert float(sampling._unit_float(ones, ones, np.dtype(np.float32))[0]) < 1.0
+    assert float(_sequences._unit_float(ones, ones, np.dtype(np.float32))[0]) < 1.0
     with jax.enable_x64(True):
-        value = sampling._unit_float(ones, ones, np.dtype(np.float64))
+        value = _sequences._unit_float(ones, ones, np.dtype(np.float64))
         assert value.dtype == jnp.float64
         assert float(value[0]) == 1.0 - 2.0**-53
 
@@ -711,7 +712,7 @@ def test_mulhi_matches_python_integers() -> None:
     a = rng.integers(0, 2**32, size=1000, dtype=np.uint64)
     b = rng.integers(0, 2**32, size=1000, dtype=np.uint64)
     a[:2], b[:2] = 2**32 - 1, 2**32 - 1  # The largest product.
-    got = sampling._mulhi_u32(jnp.asarray(a, jnp.uint32), jnp.asarray(b, jnp.uint32))
+    got = _sequences._mulhi_u32(jnp.asarray(a, jnp.uint32), jnp.asarray(b, jnp.uint32))
     want = [(int(x) * int(y)) >> 32 for x, y in zip(a, b, strict=True)]
     np.testing.assert_array_equal(np.asarray(got, np.uint64), want)
 
