@@ -283,7 +283,7 @@ class NpCube:
 
 
 def np_bilinear(padded, face, s, t, size, offset) -> np.ndarray:
-    # jaxpbr.envmap._cube_bilinear: padded coordinates x = s S + 1/2.
+    # jaxpbr.envmap._lookup._cube_bilinear: padded coordinates x = s S + 1/2.
     size_f = size.astype(F32)
     x = s * size_f + F32(0.5)
     y = t * size_f + F32(0.5)

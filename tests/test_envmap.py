@@ -31,6 +31,7 @@ from _tolerances import atol, monte_carlo_atol, rtol
 from jax.test_util import check_grads
 
 from jaxpbr import color, demo, envmap, io, sampling
+from jaxpbr.envmap import _lookup, _mappings, _texels
 
 # The smallest real map of the shared data (512 x 256) but the synthetic spot map,
 # whose 3 lit texels make a single chi-square bin; without the shared data, the map
@@ -113,7 +114,7 @@ def equirect_bound(height: int) -> float:
 
 
 def _face_plane_points(face: int, s: np.ndarray, t: np.ndarray) -> np.ndarray:
-    n, sv, tv = envmap._FACE_FRAMES[face]
+    n, sv, tv = _mappings._FACE_FRAMES[face]
     sc, tc = 2 * s - 1, 2 * t - 1
     return n + sc[..., None] * sv + tc[..., None] * tv
 
@@ -170,15 +171,15 @@ def border_displacement(size: int) -> float:
     weight <= 1/4 (it is read only within half a texel of the corner), so the
     border adds at most ``(edge + corner / 4) max |grad g|``.
     """
-    source, corner_position, corner_sources = envmap._border_sources(size)
+    source, corner_position, corner_sources = _lookup._border_sources(size)
     p = size + 2
-    centres = envmap._np_cube_directions(size).reshape(-1, 3)
+    centres = _texels._np_cube_directions(size).reshape(-1, 3)
     c = (np.arange(-1, size + 1) + 0.5) / size
     t, s = np.meshgrid(c, c, indexing="ij")
     corners = dict(zip(corner_position.tolist(), corner_sources, strict=True))
     edge = corner = 0.0
     for face in range(6):
-        n, sv, tv = envmap._FACE_FRAMES[face]
+        n, sv, tv = _mappings._FACE_FRAMES[face]
         for i in range(p):
             for j in range(p):
                 if 0 < i < p - 1 and 0 < j < p - 1:
@@ -198,11 +199,11 @@ def border_displacement(size: int) -> float:
 
 
 def equirect_image(height: int, dtype: type = np.float32) -> jax.Array:
-    return jnp.asarray(smooth(envmap._np_equirect_directions(height)), dtype)
+    return jnp.asarray(smooth(_texels._np_equirect_directions(height)), dtype)
 
 
 def cube_faces(size: int, dtype: type = np.float32) -> jax.Array:
-    return jnp.asarray(smooth(envmap._np_cube_directions(size)), dtype)
+    return jnp.asarray(smooth(_texels._np_cube_directions(size)), dtype)
 
 
 def chi2_pvalue(observed: np.ndarray, expected: np.ndarray) -> float:
@@ -242,7 +243,7 @@ def texel_of(directions: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarra
 
 def synthetic_environment(height: int, seed: int = 0) -> np.ndarray:
     """A smooth sky plus a bright 'sun' texel and a black band, float64."""
-    image = smooth(envmap._np_equirect_directions(height))
+    image = smooth(_texels._np_equirect_directions(height))
     image *= np.random.default_rng(seed).uniform(0.5, 1.5, size=image.shape)
     image[height // 4, height // 3] = [40.0, 30.0, 20.0]
     image[-1] = 0.0
@@ -509,17 +510,17 @@ def test_conversion_round_trips_of_smooth_function() -> None:
     e_bound = equirect_bound(height) + ROUNDING_SLACK[np.dtype(np.float32)]
     c_bound = cube_bound(size) + ROUNDING_SLACK[np.dtype(np.float32)]
     faces = equirect_to_cube(equirect_image(height), size=size)
-    err_cube = np.abs(np.asarray(faces) - smooth(envmap._np_cube_directions(size)))
+    err_cube = np.abs(np.asarray(faces) - smooth(_texels._np_cube_directions(size)))
     assert err_cube.max() <= e_bound, (err_cube.max(), e_bound)
     image = cube_to_equirect(cube_faces(size), height=height)
     err_equi = np.abs(
-        np.asarray(image) - smooth(envmap._np_equirect_directions(height))
+        np.asarray(image) - smooth(_texels._np_equirect_directions(height))
     )
     assert err_equi.max() <= c_bound, (err_equi.max(), c_bound)
     # Both ways: the lookups are convex combinations, so the bounds add.
     round_trip = cube_to_equirect(faces, height=height)
     err_rt = np.abs(
-        np.asarray(round_trip) - smooth(envmap._np_equirect_directions(height))
+        np.asarray(round_trip) - smooth(_texels._np_equirect_directions(height))
     )
     assert err_rt.max() <= e_bound + c_bound, (err_rt.max(), e_bound + c_bound)
 
@@ -534,7 +535,7 @@ def _edge_points(num: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     out = []
     b = np.linspace(0.02, 0.98, num)
     for face in range(6):
-        n, sv, tv = envmap._FACE_FRAMES[face]
+        n, sv, tv = _mappings._FACE_FRAMES[face]
         for fixed, axis in ((0.0, "s"), (1.0, "s"), (0.0, "t"), (1.0, "t")):
             s, t = (np.full(num, fixed), b) if axis == "s" else (b, np.full(num, fixed))
             p = _face_plane_points(face, s, t)

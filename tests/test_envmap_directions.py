@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxpbr import envmap
+from jaxpbr.envmap import _lookup, _texels
 
 # Unit-vector components computed in the working dtype from the texel index: a
 # division, a square root (cube) or a sine and cosine (equirect), each within an
@@ -25,8 +26,8 @@ SIZES = (1, 3, 8, 64, 128, 256)
 @pytest.mark.parametrize(
     "grid, reference",
     [
-        (envmap.cube_texel_directions, envmap._np_cube_directions),
-        (envmap.equirect_texel_directions, envmap._np_equirect_directions),
+        (envmap.cube_texel_directions, _texels._np_cube_directions),
+        (envmap.equirect_texel_directions, _texels._np_equirect_directions),
     ],
     ids=["cube", "equirect"],
 )
@@ -62,12 +63,12 @@ def test_conversions_bake_no_texel_constants():
 def test_padded_border_indices_equal_the_float64_projection(size):
     # The in-program table (cube adjacency from 24 edge maps) against the border
     # sources found by projecting each border texel's centre in float64.
-    source, corner_position, corner_sources = envmap._border_sources(size)
-    got = np.asarray(envmap._padded_sources(size))
+    source, corner_position, corner_sources = _lookup._border_sources(size)
+    got = np.asarray(_lookup._padded_sources(size))
     # Corner texels are overwritten by the mean of their three sources.
     edges = np.ones(source.shape, bool)
     edges[corner_position] = False
     np.testing.assert_array_equal(got[edges], source[edges])
-    position, sources = envmap._border_corners(size)
+    position, sources = _lookup._border_corners(size)
     np.testing.assert_array_equal(position, corner_position)
     np.testing.assert_array_equal(sources, corner_sources)

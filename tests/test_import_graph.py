@@ -27,7 +27,6 @@ KNOWN_CIRCLES: set[frozenset[str]] = set()
 # with the length each may not exceed until it is split.
 MAX_LINES = 1500
 KNOWN_LONG: dict[str, int] = {
-    "jaxpbr/envmap.py": 1714,
     "jaxpbr/gltf.py": 2046,
 }
 
