@@ -26,9 +26,7 @@ KNOWN_CIRCLES: set[frozenset[str]] = set()
 # A module is a room to be known: at most MAX_LINES lines. The modules above it,
 # with the length each may not exceed until it is split.
 MAX_LINES = 1500
-KNOWN_LONG: dict[str, int] = {
-    "jaxpbr/gltf.py": 2046,
-}
+KNOWN_LONG: dict[str, int] = {}
 
 KNOWN_PRIVATE_USES: set[tuple[str, str]] = set()
 
