@@ -1,6 +1,6 @@
 r"""Environment maps: loading, equirect and cube-map lookups, importance sampling.
 
-Conventions (stated once here; every function of the module follows them):
+Conventions (stated once here; every function of the package follows them):
 
 * **World frame.** Right-handed, **+y up**, as in glTF 2.0 (section 3.4: "glTF uses
   a right-handed coordinate system ... +Y is up"), three.js and most real-time

@@ -27,7 +27,7 @@ def load_environment(
     .. math:: L(\omega) = \text{image}[\lfloor v\,h \rfloor, \lfloor u\,w \rfloor],
        \quad w = 2h
 
-    (the texel layout of the module docstring). The file is read by
+    (the texel layout of :mod:`jaxpbr.envmap`). The file is read by
     :func:`jaxpbr.io.read_image` (``.hdr``, ``.exr``; values as stored, linear),
     then checked: three channels, a 2:1 shape, finite and non-negative values.
 

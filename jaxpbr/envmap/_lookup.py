@@ -56,7 +56,7 @@ class CubeMap:
 
     Attributes:
         levels: The mip levels, level 0 first, each ``(6, size_m, size_m,
-            channels)`` in the face layout of the module docstring, with
+            channels)`` in the face layout of :mod:`jaxpbr.envmap`, with
             ``size_m = size_0 / 2^m``.
         padded: Every level with its one-texel seamless border (``(6, size_m + 2,
             size_m + 2, channels)``), flattened to texels and concatenated level
@@ -108,7 +108,8 @@ def lookup_equirect(
     explains.
 
     Args:
-        image: ``(height, 2 height, channels)`` map in the module's layout.
+        image: ``(height, 2 height, channels)`` map in the layout of
+            :mod:`jaxpbr.envmap`.
         direction: Direction, world frame; need not be unit length.
 
     Returns:
@@ -667,8 +668,8 @@ def equirect_to_cube(
         size: Texels per face edge, a static Python int.
 
     Returns:
-        Faces in the module's layout, the image's dtype; a constant image gives
-        the same constant exactly. Linear in ``image``.
+        Faces in the layout of :mod:`jaxpbr.envmap`, the image's dtype; a constant
+        image gives the same constant exactly. Linear in ``image``.
 
     References:
         Greene. "Environment Mapping and Other Applications of World

@@ -186,8 +186,8 @@ def direction_to_cube(
     .. math:: s = \frac{1}{2}\left(\frac{s_c}{|m_a|} + 1\right), \quad
        t = \frac{1}{2}\left(\frac{t_c}{|m_a|} + 1\right)
 
-    with the major axis :math:`m_a` and :math:`(s_c, t_c)` of the table in the
-    module docstring (ties between axes go to x, then y).
+    with the major axis :math:`m_a` and :math:`(s_c, t_c)` of the table in
+    :mod:`jaxpbr.envmap` (ties between axes go to x, then y).
 
     Args:
         direction: Direction, world frame; need not be unit length.
@@ -238,7 +238,7 @@ def cube_to_direction(
        T_f \rVert}, \quad s_c = 2s - 1, \quad t_c = 2t - 1,
 
     with the face's major axis :math:`N_f` and the axes :math:`S_f, T_f` that the
-    table of the module docstring assigns to :math:`s_c, t_c` (e.g. +X:
+    table of :mod:`jaxpbr.envmap` assigns to :math:`s_c, t_c` (e.g. +X:
     :math:`S = -z`, :math:`T = -y`). Coordinates outside :math:`[0, 1]` continue
     the face's plane.
 

@@ -118,7 +118,7 @@ def environment_distribution(
     Returns:
         The marginal and conditional cdfs and the per-texel solid-angle pdf, in
         the image's dtype. Differentiable in ``image`` (see the gradient contract
-        in the module docstring).
+        in :mod:`jaxpbr.envmap`).
 
     References:
         Pharr, Jakob, Humphreys. "Physically Based Rendering", 4th ed., section

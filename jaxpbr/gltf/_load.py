@@ -101,7 +101,7 @@ def load_gltf(
     r"""Loads a ``.gltf`` or ``.glb`` file (glTF 2.0) into a :class:`Scene`.
 
     The container, the JSON document, buffers, accessors and images are parsed,
-    checked and decoded here (see the module docstring for what is read and how
+    checked and decoded here (see :mod:`jaxpbr.gltf` for what is read and how
     errors are reported). Node transforms are composed down the hierarchy,
     :math:`M_\\text{world} = M_\\text{parent} M_\\text{local}`, with the local matrix
     either ``matrix`` or :math:`T R S`; positions are transformed by

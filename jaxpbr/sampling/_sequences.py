@@ -379,7 +379,7 @@ def uniform_2d(
     *,
     dtype: DTypeLike = jnp.float32,
 ) -> Float[Array, "*shape 2"]:
-    """Independent uniform numbers in ``[0, 1)^2`` for the samplers of this module.
+    """Independent uniform numbers in ``[0, 1)^2`` for the samplers of this package.
 
     Args:
         key: PRNG key.
