@@ -25,7 +25,7 @@ def _broadcast_batch(*args: tuple[ArrayLike, int]) -> list[Array]:
     """Broadcast ``(array, core_ndim)`` pairs to one common batch shape.
 
     Explicit broadcasting keeps every elementwise operation between arrays of equal
-    rank, so the functions below also run under
+    rank, so the package's functions also run under
     ``jax_numpy_rank_promotion="raise"`` (as the test-suite configures) when, say,
     one view direction of shape ``(3,)`` meets uniform numbers of shape ``(n, 2)``.
     """
