@@ -1,7 +1,7 @@
 r"""glTF 2.0 assets: :func:`load_gltf` reads a glTF file into a :class:`Scene`.
 
-The scene is a pytree of arrays that :func:`jaxpbr.raster.rasterize_scene` and
-:func:`jaxpbr.raster.build_scene_gbuffer` consume directly: one triangle soup of
+The scene is a pytree of arrays that :func:`jaxpbr.render.rasterize_scene` and
+:func:`jaxpbr.render.build_scene_gbuffer` consume directly: one triangle soup of
 every mesh primitive instanced by the scene's node hierarchy, **world-space**
 transforms applied (positions, normals, tangents), with a per-triangle material
 index; per-material factors and texture references (:class:`SceneMaterials`);
