@@ -26,11 +26,7 @@ KNOWN_CIRCLES: set[frozenset[str]] = set()
 # A module is a room to be known: at most MAX_LINES lines. The modules above it,
 # with the length each may not exceed until it is split.
 MAX_LINES = 1500
-KNOWN_LONG: dict[str, int] = {
-    "jaxpbr/envmap.py": 1714,
-    "jaxpbr/gltf.py": 2046,
-    "jaxpbr/sampling.py": 1592,
-}
+KNOWN_LONG: dict[str, int] = {}
 
 KNOWN_PRIVATE_USES: set[tuple[str, str]] = set()
 
@@ -160,7 +156,7 @@ def test_the_graph_is_read() -> None:
     graph, _ = _edges()
     assert "jaxpbr.brdf._dfg" in graph["jaxpbr.ibl"]
     assert "jaxpbr.ibl._prefilter" in graph["jaxpbr.ibl._split_sum"]
-    assert "jaxpbr.brdf" in graph["jaxpbr.sampling"]
+    assert "jaxpbr.brdf" in graph["jaxpbr.sampling._material"]
     assert "jaxpbr.brdf._terms" in graph["jaxpbr.brdf._model"]
     assert _may_use_private("jaxpbr.brdf._model", "jaxpbr.brdf._terms")
     assert not _may_use_private("jaxpbr.raster.rasterizer", "jaxpbr.raster.clip")
