@@ -176,8 +176,8 @@ def _visibility(maps: Any, g: Any) -> Any:
 
     from jaxpbr.render import shadow
 
-    normal = g.geometric_normal if g.geometric_normal is not None else g.normal
-    return jax.vmap(lambda m: shadow.shadow_visibility(m, g.position, normal))(maps)
+    position, normal = g.geometry.position, g.geometric_normal
+    return jax.vmap(lambda m: shadow.shadow_visibility(m, position, normal))(maps)
 
 
 def _loss_fn(case: str, res: tuple[int, int]) -> Callable:
@@ -312,15 +312,25 @@ def _stages(cfg: dict, s: dict) -> dict:
     p = _params("textures", s) | {"clip": clip}
     g = pair("build_scene_gbuffer", gbuffer, p, scene, vis)
 
-    fields = {
-        f.name: getattr(g, f.name)
-        for f in dataclasses.fields(g)
-        if getattr(g, f.name) is not None
-        and np.issubdtype(getattr(g, f.name).dtype, np.floating)
-    }
+    def floats(obj):
+        return {
+            f.name: getattr(obj, f.name)
+            for f in dataclasses.fields(obj)
+            if isinstance(getattr(obj, f.name), jax.Array)
+            and np.issubdtype(getattr(obj, f.name).dtype, np.floating)
+        }
+
+    # Every floating field of the scene G-buffer: its own, its geometry's and the
+    # material's.
+    fields = floats(g) | {"geometry": floats(g.geometry), "material": g.material}
+
+    def with_fields(g, x):
+        x = dict(x)
+        geometry = dataclasses.replace(g.geometry, **x.pop("geometry"))
+        return dataclasses.replace(g, geometry=geometry, **x)
 
     def lookup(x, g, maps):
-        return _visibility(maps, dataclasses.replace(g, **x))
+        return _visibility(maps, with_fields(g, x))
 
     visibility = pair("shadow_visibility", lookup, fields, g, maps)
     v = -jax.jit(deferred.camera_rays, static_argnames=("resolution",))(
@@ -328,9 +338,7 @@ def _stages(cfg: dict, s: dict) -> dict:
     )
 
     def shade(x, g, v, lights, visibility, env):
-        g = dataclasses.replace(g, **x["g"])
-        mask = g.alpha_mask if g.alpha_mask is not None else g.mask
-        g = dataclasses.replace(g, mask=mask)
+        g = with_fields(g, x["g"])
         if lights is not None:
             lights = dataclasses.replace(lights, **x["lights"])
         return deferred.shade_gbuffer(

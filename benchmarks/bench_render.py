@@ -180,7 +180,6 @@ def _frame(cfg: dict, s: dict) -> dict:
 
 
 def _stages(cfg: dict, s: dict) -> dict:
-    import dataclasses
 
     import jax
 
@@ -203,13 +202,11 @@ def _stages(cfg: dict, s: dict) -> dict:
         )
 
     def lookup(maps, g):
-        normal = g.geometric_normal if g.geometric_normal is not None else g.normal
-        return jax.vmap(lambda m: shadow.shadow_visibility(m, g.position, normal))(maps)
+        position, normal = g.geometry.position, g.geometric_normal
+        return jax.vmap(lambda m: shadow.shadow_visibility(m, position, normal))(maps)
 
     def shade(use_lights, use_env):
         def run(g, vp, lights, visibility, env):
-            mask = g.alpha_mask if g.alpha_mask is not None else g.mask
-            g = dataclasses.replace(g, mask=mask)
             v = -deferred.camera_rays(vp, resolution=res)
             return deferred.shade_gbuffer(
                 g,
@@ -243,7 +240,7 @@ def _stages(cfg: dict, s: dict) -> dict:
     out["render_scene (one program)"] = measure(
         frame, (scene, s["view"], s["proj"], lights, maps, env), r
     )
-    out["covered_pixels"] = int(np.asarray(g.mask).sum())
+    out["covered_pixels"] = int(np.asarray(g.alpha_mask).sum())
     return out
 
 

@@ -161,14 +161,15 @@ def panels(g):
         return np.asarray(jnp.clip(color.srgb_encode(x), 0.0, 1.0))
 
     def normal(n):
-        return np.where(np.asarray(g.mask)[..., None], np.asarray(n) * 0.5 + 0.5, 0.0)
+        covered = np.asarray(g.geometry.mask)[..., None]
+        return np.where(covered, np.asarray(n) * 0.5 + 0.5, 0.0)
 
     return [
-        show(g.base_color),
+        show(g.material.base_color),
         normal(g.shading_normal),
         normal(g.geometric_normal),
-        np.asarray(g.metallic),
-        np.asarray(g.perceptual_roughness),
+        np.asarray(g.material.metallic),
+        np.asarray(g.material.perceptual_roughness),
         np.asarray(g.occlusion),
         show(g.emissive),
     ]
@@ -196,10 +197,12 @@ plt.show()
 # %% [markdown]
 # ## 3. Materials, per pixel
 #
-# `material_id` indexes the scene's `SceneMaterials`, so any factor (including the
-# extension parameters the G-buffer does not carry, such as KHR_materials_clearcoat)
-# can be looked up per pixel. Here the clearcoat factor of the first asset shown
-# that has a coat (ClearCoatTest, or the demo scene's blue sphere).
+# The G-buffer's `material` is one `brdf.MetallicRoughnessMaterial` per pixel,
+# textured, with the fields of every extension the scene uses (here
+# KHR_materials_clearcoat: factor x texture); `material_id` indexes the scene's
+# `SceneMaterials`, so any factor can be looked up per pixel too. Here the
+# clearcoat of the first asset shown that has a coat (ClearCoatTest, or the demo
+# scene's blue sphere), read both ways.
 
 # %%
 coated = [
@@ -213,11 +216,14 @@ if coated:
     coat = np.where(
         mid >= 0, np.asarray(scene.materials.clearcoat_factor)[np.maximum(mid, 0)], 0.0
     )
-    fig, axes = plt.subplots(1, 2, figsize=(6, 3))
+    assert g.material.clearcoat is not None  # the scene uses the extension
+    fig, axes = plt.subplots(1, 3, figsize=(9, 3))
     axes[0].imshow(panels(g)[0])
     axes[0].set_title(f"{coated[0]}: base colour")
     axes[1].imshow(coat, cmap="gray", vmin=0, vmax=1)
-    axes[1].set_title("clearcoat factor")
+    axes[1].set_title("clearcoat factor (material_id)")
+    axes[2].imshow(np.asarray(g.material.clearcoat), cmap="gray", vmin=0, vmax=1)
+    axes[2].set_title("material.clearcoat (x texture)")
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])

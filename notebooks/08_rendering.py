@@ -284,8 +284,10 @@ if "demo scene" in scenes:
         g = build_scene_gbuffer(
             rasterize_scene(clip, scene, resolution=RES), scene, clip
         )
-        visibility = shadow.shadow_visibility(sun_map, g.position, g.geometric_normal)
-        return jnp.where(g.mask, visibility, jnp.nan)
+        visibility = shadow.shadow_visibility(
+            sun_map, g.geometry.position, g.geometric_normal
+        )
+        return jnp.where(g.alpha_mask, visibility, jnp.nan)
 
     visibility = sun_visibility(scene, projection @ view, sun_map)
     hero = grid["demo scene", next(iter(environments))]

@@ -90,7 +90,7 @@ def test_orientation_test_node_transforms() -> None:
     z1 = _material(scene, "MatZ1")
     assert mid[h // 2, w // 2] == z1
     np.testing.assert_allclose(
-        np.asarray(g.base_color)[h // 2, w // 2], [0.0, 0.0, 0.8], atol=1e-6
+        np.asarray(g.material.base_color)[h // 2, w // 2], [0.0, 0.0, 0.8], atol=1e-6
     )
     np.testing.assert_allclose(
         np.asarray(g.geometric_normal)[h // 2, w // 2], [0.0, 0.0, 1.0], atol=1e-5
@@ -104,17 +104,17 @@ def test_orientation_test_node_transforms() -> None:
     cube = mid == _material(scene, "BaseMaterial")
     assert cube.sum() > 0.5 * h * w
     np.testing.assert_allclose(
-        np.asarray(g.base_color)[cube],
+        np.asarray(g.material.base_color)[cube],
         base[0, :3][None].repeat(cube.sum(), 0),
         atol=1e-6,
     )
-    assert np.asarray(g.front_facing)[np.asarray(g.mask)].all()
+    assert np.asarray(g.front_facing)[np.asarray(g.geometry.mask)].all()
 
 
 @pytest.mark.shared_data
 def test_texture_coordinate_test_uv_orientation() -> None:
     scene, g = asset("TextureCoordinateTest")
-    mid, uv = np.asarray(g.material_id), np.asarray(g.uv)
+    mid, uv = np.asarray(g.material_id), np.asarray(g.geometry.uv)
     h, w = RES
     quadrants = {
         "TopLeftMat": (slice(0, h // 2), slice(0, w // 2)),
@@ -131,11 +131,12 @@ def test_texture_coordinate_test_uv_orientation() -> None:
         top = name.startswith("Top")
         left = name.endswith("LeftMat")
         assert (u.max() < 0.45) == left and (v.max() < 0.45) == top, name
-    u_dx, v_dy = np.asarray(g.uv_dx)[..., 0], np.asarray(g.uv_dy)[..., 1]
+    u_dx = np.asarray(g.geometry.uv_dx)[..., 0]
+    v_dy = np.asarray(g.geometry.uv_dy)[..., 1]
     quad = np.isin(mid, [_material(scene, n) for n in quadrants])
     assert (u_dx[quad] > 0).all() and (v_dy[quad] > 0).all()
     # Top-left quad: yellow factor (0.8, 0.8, 0) times a mostly white texture.
-    rgb = np.asarray(g.base_color)[h // 4, w // 4]
+    rgb = np.asarray(g.material.base_color)[h // 4, w // 4]
     assert rgb[0] > 0.5 and rgb[1] > 0.5 and rgb[2] < 0.05
 
 
@@ -157,7 +158,7 @@ def test_texture_settings_test_wrap_modes_and_double_sided() -> None:
         ("repeat", "mirrored_repeat"),
         ("mirrored_repeat", "repeat"),
     } <= wraps
-    rgb = np.asarray(g.base_color)
+    rgb = np.asarray(g.material.base_color)
     # Every failure condition of the model is red; a correct render has none, and
     # green check marks / bars in both the "Test" and "Sample pass" columns.
     assert _red(rgb).sum() == 0
@@ -178,7 +179,7 @@ def test_texture_settings_test_wrap_modes_and_double_sided() -> None:
 def _normal_map_mismatch(g: raster.GBuffer, shift: int | None = None) -> tuple:
     """Mean |n_mapped - n_geometry| between normal-mapped flat cells and the
     real-geometry cells ``shift`` pixels to their left (best shift if None)."""
-    m = np.asarray(g.mask)
+    m = np.asarray(g.geometry.mask)
     n, ng = np.asarray(g.shading_normal), np.asarray(g.geometric_normal)
     flat = m & (np.abs(ng[..., 2]) > 0.999)
     best = (np.inf, 0)
@@ -206,7 +207,7 @@ def test_normal_tangent_tests_match_real_geometry(name: str) -> None:
     )
     bad, _ = _normal_map_mismatch(render(flipped)[1], shift)
     assert bad > 3 * err
-    n = np.asarray(g.shading_normal)[np.asarray(g.mask)]
+    n = np.asarray(g.shading_normal)[np.asarray(g.geometry.mask)]
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, rtol=1e-4)
 
 
@@ -242,19 +243,19 @@ def test_clearcoat_test_materials() -> None:
     assert here.sum() > 50
     # Base colour factor (0.5, 0.02, 0.01), no texture; roughness factor 0.44.
     np.testing.assert_allclose(
-        np.asarray(g.base_color)[here],
+        np.asarray(g.material.base_color)[here],
         np.broadcast_to([0.5, 0.02, 0.01], (here.sum(), 3)),
         atol=1e-6,
     )
     np.testing.assert_allclose(
-        np.asarray(g.perceptual_roughness)[here], 0.44, atol=1e-6
+        np.asarray(g.material.perceptual_roughness)[here], 0.44, atol=1e-6
     )
 
 
 @pytest.mark.shared_data
 def test_damaged_helmet_textures() -> None:
     scene, g = asset("DamagedHelmet")
-    mask = np.asarray(g.mask)
+    mask = np.asarray(g.geometry.mask)
     h, w = RES
     assert mask[h // 2, w // 2] and 0.3 < mask.mean() < 0.9
     occ = np.asarray(g.occlusion)[mask]
@@ -262,10 +263,10 @@ def test_damaged_helmet_textures() -> None:
     emissive = np.asarray(g.emissive)[mask]
     # The emissive texture lights only the visor displays and a few details.
     assert emissive.max() > 0.5 and np.mean(emissive.max(-1) < 0.05) > 0.8
-    metallic = np.asarray(g.metallic)[mask]
+    metallic = np.asarray(g.material.metallic)[mask]
     assert metallic.min() < 0.2 and metallic.max() > 0.8
     # The normal map tilts the shading normal away from the vertex normal.
-    n, nv = np.asarray(g.shading_normal)[mask], np.asarray(g.normal)[mask]
+    n, nv = np.asarray(g.shading_normal)[mask], np.asarray(g.geometry.normal)[mask]
     tilt = np.sum(n * nv, -1)
     # (Slightly at 96 x 96: the trilinear lookup averages the fine detail.)
     assert np.mean(tilt < 0.9999) > 0.5 and tilt.min() < 0.99
@@ -273,10 +274,10 @@ def test_damaged_helmet_textures() -> None:
     # level of the (independently decoded) image, within the mip blend.
     lk = scene.info.slot_lookups("base_color")[0]
     chain = scene.images[lk.chain]
-    uv = np.asarray(g.uv)[h // 2, w // 2]
+    uv = np.asarray(g.geometry.uv)[h // 2, w // 2]
     texel = np.asarray(tex.texture(chain.level(0), uv))
     np.testing.assert_allclose(
-        np.asarray(g.base_color)[h // 2, w // 2], texel[:3], atol=0.1
+        np.asarray(g.material.base_color)[h // 2, w // 2], texel[:3], atol=0.1
     )
 
 
@@ -286,8 +287,8 @@ def test_metal_rough_spheres_grid() -> None:
     mid = np.asarray(g.material_id)
     spheres = (mid >= 0) & (mid < 98)
     assert spheres.sum() > 0.2 * RES[0] * RES[1]
-    metallic = np.asarray(g.metallic)[spheres]
-    rough = np.asarray(g.perceptual_roughness)[spheres]
+    metallic = np.asarray(g.material.metallic)[spheres]
+    rough = np.asarray(g.material.perceptual_roughness)[spheres]
     # 7 x 7 factors in steps of 1/6 (PROVENANCE.md), all visible.
     np.testing.assert_allclose(metallic * 6, np.round(metallic * 6), atol=1e-4)
     np.testing.assert_allclose(rough * 6, np.round(rough * 6), atol=1e-4)
@@ -302,7 +303,7 @@ def test_metal_rough_spheres_grid() -> None:
     # Base colours are the two linear factors of PROVENANCE.md.
     grey = np.array([0.6038, 0.6038, 0.6038])
     gold = np.array([0.6038, 0.4397, 0.0123])
-    rgb = np.asarray(g.base_color)[spheres]
+    rgb = np.asarray(g.material.base_color)[spheres]
     d = np.minimum(np.abs(rgb - grey).max(-1), np.abs(rgb - gold).max(-1))
     assert d.max() < 1e-3
 
@@ -527,14 +528,14 @@ def test_materials_extensions_lights_cameras(tmp_path: Path) -> None:
         s.cameras.projection[0] @ s.cameras.view[0], s.positions
     )
     g = _build(rasterize_scene(clip, s, resolution=RES), s, clip)
-    inside = np.asarray(g.mask)
+    inside = np.asarray(g.geometry.mask)
     assert inside.sum() > 10 and np.asarray(g.alpha_mask)[inside].all()
     np.testing.assert_allclose(np.asarray(g.alpha)[inside], 0.5, rtol=1e-6)
     np.testing.assert_allclose(
-        np.asarray(g.base_color)[inside].sum(-1), 0.215861, rtol=1e-3
+        np.asarray(g.material.base_color)[inside].sum(-1), 0.215861, rtol=1e-3
     )
     np.testing.assert_allclose(np.asarray(g.emissive)[inside][0], [4.0, 2.0, 0.0])
-    np.testing.assert_allclose(np.asarray(g.metallic)[inside], 0.25)
+    np.testing.assert_allclose(np.asarray(g.material.metallic)[inside], 0.25)
 
 
 def _png_bytes(tmp_path: Path, image: np.ndarray) -> bytes:

@@ -2,8 +2,9 @@
 
 :func:`build_gbuffer` runs :func:`~jaxpbr.raster.interpolate` on each attribute of
 a mesh over a visibility buffer and packs the results into named fields (no packed
-channels). :func:`jaxpbr.render.build_scene_gbuffer` fills the material fields
-from a glTF scene; shading is left to the caller.
+channels). It holds geometry only: :func:`jaxpbr.render.build_scene_gbuffer` nests
+one in a :class:`jaxpbr.render.SceneGBuffer` beside the material of a glTF scene;
+shading is left to the caller.
 """
 
 from __future__ import annotations
@@ -43,43 +44,6 @@ class GBuffer:
         uv_dx: Derivative of ``uv`` along +x (per pixel), for mip selection.
         uv_dy: Derivative of ``uv`` along +y (per pixel, one row down).
         color: Interpolated vertex colours; ``None`` without them.
-        material_id: Material row (:class:`jaxpbr.gltf.SceneMaterials`) of the
-            visible triangle, -1 for background (scene G-buffers only, like
-            every field below; ``None`` otherwise).
-        front_facing: Whether the visible triangle is counter-clockwise on
-            screen (its front face is seen).
-        geometric_normal: Unit normal of the visible triangle's plane, flipped
-            on back faces of double-sided materials.
-        tangent: Interpolated tangent and handedness ``(t, w)`` (not
-            renormalised), flipped with the normal.
-        shading_normal: The normal-mapped unit normal (the interpolated
-            ``normal`` where the material has no normal texture).
-        base_color: Linear base colour: factor x texture x vertex colour.
-        alpha: Base-colour alpha (1 for ``OPAQUE`` materials).
-        alpha_mask: ``mask`` and the alpha test: false where a ``MASK``
-            material's alpha is below its ``alphaCutoff`` (such pixels are
-            discarded, not replaced by what lies behind them).
-        metallic: Metalness (factor x blue channel of the texture).
-        perceptual_roughness: Perceptual roughness (factor x green channel).
-        occlusion: Ambient occlusion, ``1 + strength (texel_r - 1)``.
-        emissive: Linear emitted radiance: factor x strength x texture.
-        ior: KHR_materials_ior index of refraction; like every field below it
-            is set only when the scene uses its extension (else ``None``), and
-            holds the extension's default on materials without it. Pixels of
-            KHR_materials_pbrSpecularGlossiness materials hold ``inf`` here
-            (f0 = 1, scaled by ``specular_color``: the exact conversion of
-            :meth:`jaxpbr.brdf.SpecularGlossinessMaterial.to_metallic_roughness`).
-        specular_factor: KHR_materials_specular ``specular`` (factor x alpha of
-            its texture).
-        specular_color: KHR_materials_specular colour (factor x texture), or the
-            specular colour of a specular-glossiness material.
-        clearcoat: KHR_materials_clearcoat factor x red channel.
-        clearcoat_roughness: Clearcoat perceptual roughness (factor x green).
-        sheen_color: KHR_materials_sheen colour (factor x texture).
-        sheen_roughness: Sheen perceptual roughness (factor x alpha channel).
-        anisotropy_strength: KHR_materials_anisotropy strength (factor x blue
-            channel; the direction texture (red, green) is not sampled).
-        anisotropy_rotation: ``anisotropyRotation``, radians.
     """
 
     mask: Bool[Array, "*batch height width"]
@@ -91,27 +55,6 @@ class GBuffer:
     uv_dx: Float[Array, "*batch height width 2"] | None = None
     uv_dy: Float[Array, "*batch height width 2"] | None = None
     color: Float[Array, "*batch height width channels"] | None = None
-    material_id: Int[Array, "*batch height width"] | None = None
-    front_facing: Bool[Array, "*batch height width"] | None = None
-    geometric_normal: Float[Array, "*batch height width 3"] | None = None
-    tangent: Float[Array, "*batch height width 4"] | None = None
-    shading_normal: Float[Array, "*batch height width 3"] | None = None
-    base_color: Float[Array, "*batch height width 3"] | None = None
-    alpha: Float[Array, "*batch height width"] | None = None
-    alpha_mask: Bool[Array, "*batch height width"] | None = None
-    metallic: Float[Array, "*batch height width"] | None = None
-    perceptual_roughness: Float[Array, "*batch height width"] | None = None
-    occlusion: Float[Array, "*batch height width"] | None = None
-    emissive: Float[Array, "*batch height width 3"] | None = None
-    ior: Float[Array, "*batch height width"] | None = None
-    specular_factor: Float[Array, "*batch height width"] | None = None
-    specular_color: Float[Array, "*batch height width 3"] | None = None
-    clearcoat: Float[Array, "*batch height width"] | None = None
-    clearcoat_roughness: Float[Array, "*batch height width"] | None = None
-    sheen_color: Float[Array, "*batch height width 3"] | None = None
-    sheen_roughness: Float[Array, "*batch height width"] | None = None
-    anisotropy_strength: Float[Array, "*batch height width"] | None = None
-    anisotropy_rotation: Float[Array, "*batch height width"] | None = None
 
 
 def build_gbuffer(

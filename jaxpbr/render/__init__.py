@@ -1,7 +1,8 @@
 """A deferred renderer of glTF scenes on the :mod:`jaxpbr.raster` primitives.
 
 - :mod:`jaxpbr.render.gbuffer`: the visibility buffer of a :class:`jaxpbr.gltf.Scene`
-  (glTF's face culling) and its G-buffer with the textured material.
+  (glTF's face culling) and its :class:`SceneGBuffer`: geometry plus the textured
+  material as one :class:`jaxpbr.brdf.MetallicRoughnessMaterial`.
 - :mod:`jaxpbr.render.shadow`: shadow maps of directional and spot lights, with
   percentage-closer filtering.
 - :mod:`jaxpbr.render.deferred`: the environment (:class:`Environment`,
@@ -21,7 +22,6 @@ from jaxpbr.render.deferred import IRRADIANCE_MODES as IRRADIANCE_MODES
 from jaxpbr.render.deferred import Environment as Environment
 from jaxpbr.render.deferred import Frame as Frame
 from jaxpbr.render.deferred import camera_rays as camera_rays
-from jaxpbr.render.deferred import gbuffer_material as gbuffer_material
 from jaxpbr.render.deferred import orbit_cameras as orbit_cameras
 from jaxpbr.render.deferred import orbit_scene as orbit_scene
 from jaxpbr.render.deferred import prepare_environment as prepare_environment
@@ -32,6 +32,7 @@ from jaxpbr.render.deferred import scene_bounds as scene_bounds
 from jaxpbr.render.deferred import scene_camera as scene_camera
 from jaxpbr.render.deferred import shade_gbuffer as shade_gbuffer
 from jaxpbr.render.deferred import shadow_maps as shadow_maps
+from jaxpbr.render.gbuffer import SceneGBuffer as SceneGBuffer
 from jaxpbr.render.gbuffer import build_scene_gbuffer as build_scene_gbuffer
 from jaxpbr.render.gbuffer import rasterize_scene as rasterize_scene
 from jaxpbr.render.shadow import ShadowMap as ShadowMap
@@ -44,13 +45,13 @@ __all__ = [
     "IRRADIANCE_MODES",
     "Environment",
     "Frame",
+    "SceneGBuffer",
     "ShadowMap",
     "build_scene_gbuffer",
     "camera_rays",
     "deferred",
     "directional_shadow_matrix",
     "gbuffer",
-    "gbuffer_material",
     "orbit_cameras",
     "orbit_scene",
     "prepare_environment",

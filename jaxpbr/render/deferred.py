@@ -5,7 +5,7 @@ function the caller may use alone:
 
 1. :func:`jaxpbr.render.gbuffer.rasterize_scene` and
    :func:`~jaxpbr.render.gbuffer.build_scene_gbuffer`: the visible surface and its
-   material parameters per pixel;
+   material per pixel (a :class:`~jaxpbr.render.gbuffer.SceneGBuffer`);
 2. :func:`shade_gbuffer`: the radiance leaving each pixel's surface towards the
    camera: punctual lights (KHR_lights_punctual, with shadow maps from
    :mod:`jaxpbr.render.shadow`), polygonal area lights (:mod:`jaxpbr.ltc`), image-based
@@ -73,7 +73,7 @@ from jaxpbr.raster.camera import look_at, perspective, transform_points
 from jaxpbr.raster.gbuffer import GBuffer
 from jaxpbr.raster.rasterizer import Visibility
 from jaxpbr.render import shadow
-from jaxpbr.render.gbuffer import build_scene_gbuffer, rasterize_scene
+from jaxpbr.render.gbuffer import SceneGBuffer, build_scene_gbuffer, rasterize_scene
 
 #: What ``area_lights`` takes: one batch of lights of a :data:`jaxpbr.ltc.LIGHT_TYPES`
 #: type, or a list of such batches.
@@ -89,7 +89,6 @@ __all__ = [
     "Environment",
     "Frame",
     "camera_rays",
-    "gbuffer_material",
     "orbit_cameras",
     "orbit_scene",
     "prepare_environment",
@@ -125,9 +124,6 @@ _ORBIT_DEPTH = 1.5
 _BATCH_AXIS = "batch"
 # Light type indices (jaxpbr.gltf.LIGHT_TYPES).
 _DIRECTIONAL, _POINT, _SPOT = (gltf.LIGHT_TYPES.index(t) for t in gltf.LIGHT_TYPES)
-# glTF's KHR_materials_ior default, used on background pixels (whose ior is 0 in
-# the G-buffer) so that their material is valid.
-_DEFAULT_IOR = 1.5
 # The split sum's n.v floor (as jaxpbr.ibl.shade_ibl's): the DFG tables start
 # there, and grazing pixels of a rasterised surface reach 0.
 _MIN_N_DOT_V = 1e-4
@@ -411,49 +407,6 @@ def prepare_environment(
 # Shading
 
 
-def gbuffer_material(gbuffer: GBuffer) -> brdf.MetallicRoughnessMaterial:
-    """The per-pixel material of a scene G-buffer, with its extensions.
-
-    Args:
-        gbuffer: From :func:`jaxpbr.render.gbuffer.build_scene_gbuffer` (its
-            ``base_color``, ``metallic`` and ``perceptual_roughness`` are
-            required; the extension fields are used where set).
-
-    Returns:
-        A material of the G-buffer's batch shape ``(*batch, height, width)``;
-        background pixels hold a valid default.
-
-    Raises:
-        ValueError: If the G-buffer has no material fields (build it with
-            ``build_scene_gbuffer``, or pass a material to :func:`shade_gbuffer`).
-    """
-    g = gbuffer
-    if g.base_color is None or g.metallic is None or g.perceptual_roughness is None:
-        raise ValueError(
-            "gbuffer has no material fields (base_color, metallic, "
-            "perceptual_roughness); build it with build_scene_gbuffer or pass "
-            "material="
-        )
-    optional: dict[str, Any] = {}
-    if g.ior is not None:
-        optional["ior"] = jnp.where(g.mask, g.ior, _DEFAULT_IOR)
-    if g.specular_factor is not None:
-        optional["specular_factor"] = g.specular_factor
-        optional["specular_color"] = g.specular_color
-    if g.clearcoat is not None:
-        optional["clearcoat"] = g.clearcoat
-        optional["clearcoat_perceptual_roughness"] = g.clearcoat_roughness
-    if g.sheen_color is not None:
-        optional["sheen_color"] = g.sheen_color
-        optional["sheen_perceptual_roughness"] = g.sheen_roughness
-    if g.anisotropy_strength is not None:
-        optional["anisotropy_strength"] = g.anisotropy_strength
-        optional["anisotropy_rotation"] = g.anisotropy_rotation
-    return brdf.MetallicRoughnessMaterial(
-        g.base_color, g.metallic, g.perceptual_roughness, **optional
-    )
-
-
 def _base_layer(m: brdf.MetallicRoughnessMaterial) -> brdf.MetallicRoughnessMaterial:
     return dataclasses.replace(
         m,
@@ -550,7 +503,7 @@ def _area_light_groups(area_lights: Any) -> list[Any]:
 
 
 def shade_gbuffer(
-    gbuffer: GBuffer,
+    gbuffer: SceneGBuffer | GBuffer,
     v: Float[ArrayLike, "*#pixels 3"],
     *,
     material: brdf.MetallicRoughnessMaterial | None = None,
@@ -584,12 +537,16 @@ def shade_gbuffer(
     not of all), so thousands of lights cost time, not memory.
 
     Args:
-        gbuffer: A G-buffer with ``position``, ``mask`` and a normal (the
-            ``shading_normal`` if set, else ``normal``).
+        gbuffer: A scene G-buffer (:func:`~jaxpbr.render.gbuffer.build_scene_gbuffer`:
+            its ``alpha_mask`` pixels are shaded with its material, shading
+            normal, tangent, occlusion and emission), or a mesh G-buffer
+            (:func:`jaxpbr.raster.build_gbuffer`: its ``mask`` pixels are shaded
+            with ``material`` and its ``normal``, unoccluded, without emission).
         v: Unit directions from the surface to the camera (``-camera_rays``),
             broadcasting against the G-buffer's ``(*batch, height, width)``.
-        material: The per-pixel material; ``None`` reads it from the G-buffer
-            (:func:`gbuffer_material`).
+        material: The per-pixel material, broadcasting against the G-buffer;
+            ``None`` takes a scene G-buffer's ``material`` (required for a mesh
+            G-buffer).
         lights: Punctual lights with one batch axis ``(num_lights,)``.
         light_visibility: Shadow visibility in ``[0, 1]`` per light and pixel;
             ``None`` = unshadowed.
@@ -613,8 +570,9 @@ def shade_gbuffer(
         Linear HDR radiance, ``(*batch, height, width, 3)``.
 
     Raises:
-        ValueError: If the G-buffer lacks a normal or material, the lights do
-            not have one batch axis, or ``light_visibility`` does not match them.
+        ValueError: If a mesh G-buffer lacks a normal or a material is not
+            given for it, the lights do not have one batch axis, or
+            ``light_visibility`` does not match them.
 
     Gradient contract:
         Differentiable in every G-buffer field that shading reads (so through
@@ -640,19 +598,31 @@ def shade_gbuffer(
         1.01
     """
     g = gbuffer
-    n = g.shading_normal if g.shading_normal is not None else g.normal
-    if n is None:
-        raise ValueError("gbuffer has no normal (shading_normal or normal)")
-    m = gbuffer_material(g) if material is None else material
+    tangent: Array | None = None
+    occlusion: Array | None = None
+    emissive: Array | None = None
+    if isinstance(g, SceneGBuffer):
+        mask, position, n = g.alpha_mask, g.geometry.position, g.shading_normal
+        tangent, occlusion, emissive = g.tangent, g.occlusion, g.emissive
+        m = g.material if material is None else material
+    else:
+        if g.normal is None:
+            raise ValueError("gbuffer has no normal (build it with normals=)")
+        if material is None:
+            raise ValueError(
+                "a mesh G-buffer carries no material: pass material=, or shade a "
+                "SceneGBuffer from build_scene_gbuffer"
+            )
+        mask, position, n, m = g.mask, g.position, g.normal, material
     if isinstance(m, brdf.SpecularGlossinessMaterial):
         m = m.to_metallic_roughness()
     v = jnp.asarray(v)
-    dtype = jnp.result_type(g.position, v)
-    batch = g.mask.shape
+    dtype = jnp.result_type(position, v)
+    batch = mask.shape
     m = jax.tree_util.tree_map(lambda x: x.astype(dtype), m.broadcast_to(batch))
     n = jnp.broadcast_to(n, (*batch, 3)).astype(dtype)
     v = jnp.broadcast_to(v, (*batch, 3)).astype(dtype)
-    x = g.position.astype(dtype)
+    x = position.astype(dtype)
     table = dfg_table
     if table is None and environment is not None:
         table = environment.dfg_table
@@ -675,8 +645,8 @@ def shade_gbuffer(
                     f"broadcasting to {batch}, got shape {vis.shape}"
                 )
             vis = jnp.broadcast_to(vis, (num, *batch))
-        tangent = None if g.tangent is None else g.tangent[..., :3].astype(dtype)
-        if m.anisotropy_strength is not None and tangent is None:
+        t = None if tangent is None else tangent[..., :3].astype(dtype)
+        if m.anisotropy_strength is not None and t is None:
             raise ValueError("anisotropic materials need gbuffer.tangent")
 
         def add_light(acc: Array, row: tuple[gltf.Lights, Array]) -> tuple[Array, None]:
@@ -688,7 +658,7 @@ def shade_gbuffer(
                 v,
                 l,
                 e * visibility[..., None],
-                tangent=tangent,
+                tangent=t,
                 multiple_scattering=multiple_scattering,
                 dfg_table=lobe_table,
             )
@@ -737,10 +707,10 @@ def shade_gbuffer(
 
     if environment is not None:
         out = out + _shade_environment(
-            m, n, v, environment, g.occlusion, multiple_scattering
+            m, n, v, environment, occlusion, multiple_scattering
         ).astype(dtype)
-    if g.emissive is not None:
-        out = out + g.emissive.astype(dtype)
+    if emissive is not None:
+        out = out + emissive.astype(dtype)
 
     if background is not None:
         back = jnp.broadcast_to(jnp.asarray(background, dtype), out.shape)
@@ -750,7 +720,7 @@ def shade_gbuffer(
         ).astype(dtype)
     else:
         back = jnp.zeros_like(out)
-    return jnp.where(g.mask[..., None], out, back)
+    return jnp.where(mask[..., None], out, back)
 
 
 # ----------------------------------------------------------------------------------
@@ -1044,13 +1014,10 @@ def shadow_maps(
 def _light_visibility(
     maps: shadow.ShadowMap,
     lights: gltf.Lights,
-    g: GBuffer,
+    g: SceneGBuffer,
 ) -> Array:
-    normal = g.geometric_normal if g.geometric_normal is not None else g.normal
-    assert normal is not None
-
     def one(m: shadow.ShadowMap) -> Array:
-        return shadow.shadow_visibility(m, g.position, normal)
+        return shadow.shadow_visibility(m, g.geometry.position, g.geometric_normal)
 
     vis = jax.vmap(one)(maps)  # (num_lights, *batch)
     casts = (lights.kind != _POINT).reshape((-1,) + (1,) * (vis.ndim - 1))
@@ -1139,8 +1106,6 @@ def render_scene(
     shadowed = None
     if lights is not None and shadows is not None:
         shadowed = jax.lax.optimization_barrier(_light_visibility(shadows, lights, g))
-    mask = g.alpha_mask if g.alpha_mask is not None else g.mask
-    g = dataclasses.replace(g, mask=mask)
     radiance = shade_gbuffer(
         g,
         v,
@@ -1157,7 +1122,7 @@ def render_scene(
     if hdr_dtype is not None:
         top = float(jnp.finfo(hdr_dtype).max)
         radiance = jnp.clip(radiance, -top, top).astype(hdr_dtype)
-    return Frame(radiance=radiance, mask=mask)
+    return Frame(radiance=radiance, mask=g.alpha_mask)
 
 
 def _pad_to(x: Array, size: int) -> Array:

@@ -1,12 +1,14 @@
 """The G-buffer of a glTF scene: its visibility buffer and textured material.
 
 :func:`rasterize_scene` draws a :class:`jaxpbr.gltf.Scene` with glTF's face
-culling; :func:`build_scene_gbuffer` fills a :class:`jaxpbr.raster.GBuffer` with
-the scene's textured material parameters (base colour, alpha, metallic, perceptual
-roughness, occlusion, emissive), the normal-mapped shading normal and the
-geometric normal, with glTF's rules: back faces of single-sided materials are
-culled, those of double-sided materials have their normals flipped, ``MASK``
-materials are alpha-tested. Shading is left to :mod:`jaxpbr.render.deferred`.
+culling; :func:`build_scene_gbuffer` returns a :class:`SceneGBuffer`: the geometry
+(a nested :class:`jaxpbr.raster.GBuffer`), the per-pixel material as one
+:class:`jaxpbr.brdf.MetallicRoughnessMaterial` (textured, with the extensions the
+scene uses), the surface terms outside the BRDF (alpha, occlusion, emission), the
+normal-mapped shading normal and the geometric normal, with glTF's rules: back
+faces of single-sided materials are culled, those of double-sided materials have
+their normals flipped, ``MASK`` materials are alpha-tested. Shading is left to
+:mod:`jaxpbr.render.deferred`.
 """
 
 from __future__ import annotations
@@ -14,16 +16,75 @@ from __future__ import annotations
 import dataclasses
 
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from jaxpbr import _math
+from jaxpbr import _math, brdf
+from jaxpbr._math import register_pytree
 from jaxpbr.gltf import ALPHA_MODES, TEXTURE_SLOTS, Scene
 from jaxpbr.raster import texture as tex
 from jaxpbr.raster.gbuffer import GBuffer, build_gbuffer
 from jaxpbr.raster.interpolation import Interpolated, interpolate
 from jaxpbr.raster.rasterizer import Visibility, rasterize
 
-__all__ = ["build_scene_gbuffer", "rasterize_scene"]
+__all__ = ["SceneGBuffer", "build_scene_gbuffer", "rasterize_scene"]
+
+# glTF's KHR_materials_ior default, the index of refraction of pixels whose
+# material has none (background pixels): every pixel's material is valid.
+_DEFAULT_IOR = 1.5
+
+
+@register_pytree
+@dataclasses.dataclass(frozen=True)
+class SceneGBuffer:
+    """Per-pixel geometry and material of a glTF scene's visible surfaces (a pytree).
+
+    Every field has the batch shape ``(*batch, height, width)``; background
+    pixels (``geometry.mask`` false, ``material_id`` -1) hold zeros and a valid
+    default material (zero colours, metallic and roughness; ior 1.5), so the
+    material may be evaluated everywhere and selected by the mask.
+
+    Attributes:
+        geometry: The interpolated vertex attributes
+            (:func:`jaxpbr.raster.build_gbuffer`): coverage ``mask``,
+            ``triangle_id``, ``depth``, world ``position``, the vertex ``normal``
+            (flipped on back faces of double-sided materials), texture
+            coordinate set 0 as ``uv`` with its derivatives, vertex ``color``.
+        material: The material shading reads: base colour (factor x texture x
+            vertex colour), metallic (factor x blue channel), perceptual roughness
+            (factor x green), and the fields of the extensions the scene uses
+            (KHR_materials_ior, _specular, _clearcoat, _sheen, _anisotropy:
+            factor x texture channel as each defines it; ``None`` otherwise).
+            Specular-glossiness materials are converted exactly
+            (:meth:`jaxpbr.brdf.SpecularGlossinessMaterial.to_metallic_roughness`).
+        material_id: Material row (:class:`jaxpbr.gltf.SceneMaterials`) of the
+            visible triangle, -1 for background.
+        front_facing: Whether the visible triangle is counter-clockwise on
+            screen (its front face is seen).
+        geometric_normal: Unit normal of the visible triangle's plane, flipped
+            on back faces of double-sided materials.
+        shading_normal: The normal-mapped unit normal (the vertex normal where
+            the material has no normal texture).
+        tangent: Interpolated tangent and handedness ``(t, w)`` (not
+            renormalised), flipped with the normal.
+        alpha: Base-colour alpha (1 for ``OPAQUE`` materials).
+        alpha_mask: ``geometry.mask`` and the alpha test: false where a ``MASK``
+            material's alpha is below its ``alphaCutoff``. The pixels that are
+            shaded (discarded ones show the background, not what lies behind).
+        occlusion: Ambient occlusion, ``1 + strength (texel_r - 1)``.
+        emissive: Linear emitted radiance: factor x strength x texture.
+    """
+
+    geometry: GBuffer
+    material: brdf.MetallicRoughnessMaterial
+    material_id: Int[Array, "*batch height width"]
+    front_facing: Bool[Array, "*batch height width"]
+    geometric_normal: Float[Array, "*batch height width 3"]
+    shading_normal: Float[Array, "*batch height width 3"]
+    tangent: Float[Array, "*batch height width 4"]
+    alpha: Float[Array, "*batch height width"]
+    alpha_mask: Bool[Array, "*batch height width"]
+    occlusion: Float[Array, "*batch height width"]
+    emissive: Float[Array, "*batch height width 3"]
 
 
 # Scenes are rasterised as triangle soups padded to a power of 4 triangles, and at
@@ -178,8 +239,8 @@ def build_scene_gbuffer(
     visibility: Visibility,
     scene: Scene,
     clip_positions: Float[ArrayLike, "*batch num_vertices 4"],
-) -> GBuffer:
-    r"""G-buffer of a glTF scene: geometry, textured material parameters, normals.
+) -> SceneGBuffer:
+    r"""G-buffer of a glTF scene: geometry, textured material, normals.
 
     For the pixel's material (factors :math:`f`, textures sampled with their
     sampler, texture coordinate set and KHR_texture_transform by
@@ -223,8 +284,8 @@ def build_scene_gbuffer(
             from (to tell front faces from back faces).
 
     Returns:
-        The G-buffer with every scene field set; background pixels are zero
-        (``material_id`` -1).
+        The scene G-buffer; background pixels are zero (``material_id`` -1) and
+        hold a valid default material.
 
     References:
         The Khronos Group. "glTF 2.0 Specification", version 2.0.1, 2021,
@@ -256,7 +317,7 @@ def build_scene_gbuffer(
         >>> front = transform_points(ortho, scene.positions)
         >>> vis = rasterize_scene(front, scene, resolution=(4, 4))
         >>> g = build_scene_gbuffer(vis, scene, front)
-        >>> g.base_color[3, 0].tolist(), float(g.metallic[3, 0])
+        >>> g.material.base_color[3, 0].tolist(), float(g.material.metallic[3, 0])
         ([1.0, 1.0, 1.0], 1.0)
         >>> g.material_id[3].tolist()  # the default material (row 0); -1 background
         [0, 0, 0, -1]
@@ -326,58 +387,66 @@ def build_scene_gbuffer(
     if spec_gloss:
         # KHR_materials_pbrSpecularGlossiness: diffuse = factor x texture (its
         # alpha is the material's), specular and glossiness = factors x the
-        # specularGlossiness texture's RGB and A; then the exact conversion of
-        # brdf.SpecularGlossinessMaterial.to_metallic_roughness.
+        # specularGlossiness texture's RGB and A, converted exactly by the brdf
+        # material's own conversion where the pixel's material is one.
         sg = m.specular_glossiness[mat] & mask
         dif, _ = _sample_slot(scene, "diffuse", mat, mask, uvs, 1.0)
         sgt, _ = _sample_slot(scene, "specular_glossiness", mat, mask, uvs, 1.0)
         diffuse = m.diffuse_factor[mat] * dif * base.color
-        specular = m.sg_specular_factor[mat] * sgt[..., :3]
-        gloss = m.glossiness_factor[mat] * sgt[..., 3]
+        converted = brdf.SpecularGlossinessMaterial(
+            diffuse=diffuse[..., :3],
+            specular=m.sg_specular_factor[mat] * sgt[..., :3],
+            glossiness=m.glossiness_factor[mat] * sgt[..., 3],
+        ).to_metallic_roughness()
+        assert converted.ior is not None and converted.specular_color is not None
         sel = sg[..., None]
-        converted = diffuse[..., :3] * (1.0 - jnp.max(specular, axis=-1))[..., None]
-        base_color = jnp.where(sel, converted, base_color)
+        base_color = jnp.where(sel, converted.base_color, base_color)
         alpha = jnp.where(sg & ~opaque, diffuse[..., 3], alpha)
         alpha_mask = mask & (~is_mask | (alpha >= m.alpha_cutoff[mat]))
-        metallic = jnp.where(sg, 0.0, metallic)
-        roughness = jnp.where(sg, 1.0 - gloss, roughness)
-        ext["ior"] = jnp.where(sg, jnp.inf, ext["ior"])
+        metallic = jnp.where(sg, converted.metallic, metallic)
+        roughness = jnp.where(sg, converted.perceptual_roughness, roughness)
+        ext["ior"] = jnp.where(sg, converted.ior, ext["ior"])
         ext["specular_factor"] = jnp.where(sg, 1.0, ext["specular_factor"])
-        ext["specular_color"] = jnp.where(sel, specular, ext["specular_color"])
+        ext["specular_color"] = jnp.where(
+            sel, converted.specular_color, ext["specular_color"]
+        )
     if "KHR_materials_clearcoat" in used:
         cc, _ = _sample_slot(scene, "clearcoat", mat, mask, uvs, 1.0)
         ccr, _ = _sample_slot(scene, "clearcoat_roughness", mat, mask, uvs, 1.0)
         ext["clearcoat"] = m.clearcoat_factor[mat] * cc[..., 0]
-        ext["clearcoat_roughness"] = m.clearcoat_roughness_factor[mat] * ccr[..., 1]
+        ext["clearcoat_perceptual_roughness"] = (
+            m.clearcoat_roughness_factor[mat] * ccr[..., 1]
+        )
     if "KHR_materials_sheen" in used:
         shc, _ = _sample_slot(scene, "sheen_color", mat, mask, uvs, 1.0)
         shr, _ = _sample_slot(scene, "sheen_roughness", mat, mask, uvs, 1.0)
         ext["sheen_color"] = m.sheen_color_factor[mat] * shc[..., :3]
-        ext["sheen_roughness"] = m.sheen_roughness_factor[mat] * shr[..., 3]
+        ext["sheen_perceptual_roughness"] = m.sheen_roughness_factor[mat] * shr[..., 3]
     if "KHR_materials_anisotropy" in used:
         an, _ = _sample_slot(scene, "anisotropy", mat, mask, uvs, 1.0)
         ext["anisotropy_strength"] = m.anisotropy_strength[mat] * an[..., 2]
         ext["anisotropy_rotation"] = m.anisotropy_rotation[mat]
-    # Background pixels hold zeros, as in every field (an ior of 0 there too).
+    # Background pixels hold zeros, as in every field, but for the ior (zero is
+    # no index of refraction): the glTF default keeps their material valid.
     ext = {k: masked(v) for k, v in ext.items()}
-
-    return dataclasses.replace(
-        base,
-        uv=uvs[0].values,
-        uv_dx=uvs[0].dx,
-        uv_dy=uvs[0].dy,
-        normal=normal,
+    if "ior" in ext:
+        ext["ior"] = jnp.where(mask, ext["ior"], _DEFAULT_IOR)
+    material = brdf.MetallicRoughnessMaterial(
+        masked(base_color), masked(metallic), masked(roughness), **ext
+    )
+    geometry = dataclasses.replace(
+        base, uv=uvs[0].values, uv_dx=uvs[0].dx, uv_dy=uvs[0].dy, normal=normal
+    )
+    return SceneGBuffer(
+        geometry=geometry,
+        material=material,
         material_id=jnp.where(mask, mat, -1),
         front_facing=front,
         geometric_normal=geometric,
-        tangent=masked(tangent),
         shading_normal=masked(shading),
-        base_color=masked(base_color),
+        tangent=masked(tangent),
         alpha=alpha,
         alpha_mask=alpha_mask,
-        metallic=masked(metallic),
-        perceptual_roughness=masked(roughness),
         occlusion=masked(1.0 + m.occlusion_strength[mat] * (occ[..., 0] - 1.0)),
         emissive=masked(m.emissive_factor[mat] * emi[..., :3]),
-        **ext,
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -54,26 +55,22 @@ def test_optional_fields_are_none_and_jit():
     assert len(jax.tree.leaves(g)) == 4
 
 
-def test_scene_fields_are_none_without_a_scene():
-    # build_gbuffer's API is unchanged: the glTF scene fields of GBuffer (filled by
-    # build_scene_gbuffer, tested in tests/test_gltf.py) default to None.
-    v, tris, vis = _sphere()
-    g = raster.build_gbuffer(vis, tris, jnp.asarray(v))
-    scene_fields = (
-        "material_id",
-        "front_facing",
-        "geometric_normal",
-        "tangent",
-        "shading_normal",
-        "base_color",
-        "alpha",
-        "alpha_mask",
-        "metallic",
-        "perceptual_roughness",
-        "occlusion",
-        "emissive",
-    )
-    assert all(getattr(g, name) is None for name in scene_fields)
+def test_gbuffer_holds_geometry_only():
+    # The raster G-buffer knows nothing of materials (raster imports no shading):
+    # its fields are the visibility buffer's and the interpolated attributes';
+    # the material lives in jaxpbr.render.SceneGBuffer.
+    names = [f.name for f in dataclasses.fields(raster.GBuffer)]
+    assert names == [
+        "mask",
+        "triangle_id",
+        "depth",
+        "position",
+        "normal",
+        "uv",
+        "uv_dx",
+        "uv_dy",
+        "color",
+    ]
 
 
 def test_scene_culling_is_independent_of_the_clip_scale():

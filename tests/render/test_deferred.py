@@ -15,7 +15,7 @@ from jaxtyping import TypeCheckError
 
 from jaxpbr import brdf, envmap, gltf, ibl, ltc
 from jaxpbr.raster import GBuffer
-from jaxpbr.render import deferred
+from jaxpbr.render import SceneGBuffer, deferred
 
 KIND = {name: i for i, name in enumerate(gltf.LIGHT_TYPES)}
 
@@ -50,7 +50,7 @@ def _stack(*lights):
     return jax.tree.map(lambda *x: jnp.concatenate(x), *lights)
 
 
-def _gbuffer(position, normal, **fields):
+def _gbuffer(position, normal):
     position = jnp.asarray(position, jnp.float32)
     shape = position.shape[:-1]
     return GBuffer(
@@ -59,7 +59,25 @@ def _gbuffer(position, normal, **fields):
         depth=jnp.zeros(shape),
         position=position,
         normal=jnp.broadcast_to(jnp.asarray(normal, jnp.float32), (*shape, 3)),
-        **fields,
+    )
+
+
+def _scene_gbuffer(position, normal, material, *, emissive=None, occlusion=None):
+    """A scene G-buffer of covered pixels: one material, flat, unoccluded."""
+    geometry = _gbuffer(position, normal)
+    shape = geometry.mask.shape
+    return SceneGBuffer(
+        geometry=geometry,
+        material=material.broadcast_to(shape),
+        material_id=jnp.zeros(shape, jnp.int32),
+        front_facing=jnp.ones(shape, bool),
+        geometric_normal=geometry.normal,
+        shading_normal=geometry.normal,
+        tangent=jnp.zeros((*shape, 4)),
+        alpha=jnp.ones(shape),
+        alpha_mask=geometry.mask,
+        occlusion=jnp.ones(shape) if occlusion is None else occlusion,
+        emissive=jnp.zeros((*shape, 3)) if emissive is None else emissive,
     )
 
 
@@ -257,8 +275,8 @@ def test_clearcoat_and_sheen_layers_under_ibl(furnace):
 
 def test_area_lights_match_ltc_and_emission_adds():
     n = _hemisphere_normals()[None]
-    g = _gbuffer(np.zeros((1, 6, 3)), n, emissive=jnp.full((1, 6, 3), 0.5))
     m = brdf.MetallicRoughnessMaterial([0.5, 0.5, 0.5], 0.0, 0.5)
+    g = _scene_gbuffer(np.zeros((1, 6, 3)), n, m, emissive=jnp.full((1, 6, 3), 0.5))
     quad = ltc.quad_light(
         jnp.array([0.0, 2.0, 0.0]),
         jnp.array([1.0, 0.0, 0.0]),
@@ -267,14 +285,14 @@ def test_area_lights_match_ltc_and_emission_adds():
     )
     lights = jax.tree.map(lambda x: x[None], quad)
     v = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0]), (1, 6, 3))
-    got = deferred.shade_gbuffer(g, v, material=m, area_lights=lights)
+    got = deferred.shade_gbuffer(g, v, area_lights=lights)
     f0 = jnp.full(3, 0.04)
     want = (
         ltc.shade_area_light(
             ltc.shipped_table(),
             quad,
-            g.position,
-            g.normal,
+            g.geometry.position,
+            g.shading_normal,
             v,
             0.5,
             f0,
@@ -414,7 +432,7 @@ def test_bad_inputs_name_the_argument():
         deferred.shade_gbuffer(
             dataclasses.replace(g, normal=None), g.position, material=m
         )
-    with pytest.raises(ValueError, match="no material fields"):
+    with pytest.raises(ValueError, match="carries no material"):
         deferred.shade_gbuffer(g, g.normal)
     with pytest.raises(ValueError, match="irradiance must be one of"):
         deferred.prepare_environment(jnp.ones((8, 16, 3)), irradiance="cubes")

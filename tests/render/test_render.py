@@ -196,8 +196,8 @@ def test_shadow_of_a_sphere_on_a_plane_is_where_geometry_puts_it(lit):
     # across.
     _, _, shadowed, unshadowed, g = lit
     e = ELEVATION
-    p = np.asarray(g.position)
-    ground = np.asarray(g.mask) & (np.abs(p[..., 1]) < 1e-4)
+    p = np.asarray(g.geometry.position)
+    ground = np.asarray(g.geometry.mask) & (np.abs(p[..., 1]) < 1e-4)
     x = (p[..., 0] - H / math.tan(e)) / (R / math.sin(e))
     z = p[..., 2] / R
     rho = np.sqrt(x**2 + z**2)  # 1 on the analytic shadow boundary
