@@ -23,6 +23,7 @@ shape). Sizes are small: the prefilter compiles one program per configuration.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from pathlib import Path
@@ -742,6 +743,157 @@ def test_gradients_are_finite_at_the_edges(table: ibl.DFGTable) -> None:
     assert float(jnp.sum(jnp.abs(grads[3]))) > 0
 
 
+# -- layers: sheen and clearcoat --------------------------------------------------
+
+
+def _layered(sheen: float, coat: float, coat_roughness: float = 0.3):
+    """A white metal (returns all the light with Kulla-Conty) under its layers."""
+    return brdf.MetallicRoughnessMaterial(
+        base_color=[1.0, 1.0, 1.0],
+        metallic=1.0,
+        perceptual_roughness=jnp.array([[0.2], [0.6], [1.0]]),
+        sheen_color=jnp.full(3, sheen),
+        sheen_perceptual_roughness=jnp.array([[0.3], [0.6], [0.9]]),
+        clearcoat=coat,
+        clearcoat_perceptual_roughness=coat_roughness,
+    )
+
+
+# Largest relative departure from the furnace of a layered white metal with the
+# shipped 64 x 64 table: the table's Kulla-Conty and sheen errors (each ~2e-3,
+# test_split_sum_under_a_constant_environment_is_the_albedo) plus, for the mirror
+# coat, the distance between its tabulated albedo and Schlick's F(n.v) (measured
+# below 4e-3 for n.v >= 0.2).
+LAYERED_FURNACE_RTOL = 6e-3
+
+
+def test_sheen_adds_no_energy_to_a_white_furnace(constant_lighting: tuple) -> None:
+    # Albedo scaling: L (1 - max(c) E) + L c E = L for a base that returns L and a
+    # grey sheen c, whatever its roughness (KHR_materials_sheen, "Albedo-scaling
+    # technique").
+    prefiltered, sh = constant_lighting
+    mu = jnp.array([0.2, 0.5, 0.9])
+    out = shade_ibl(
+        _layered(1.0, 0.0),
+        jnp.array([0.0, 0.0, 1.0]),
+        _view(mu),
+        prefiltered=prefiltered,
+        irradiance=sh,
+        dfg_table=ibl.shipped_dfg_table(),
+        multiple_scattering="kulla_conty2017",
+    )
+    want = jnp.broadcast_to(RADIANCE, out.shape)
+    np.testing.assert_allclose(out, want, rtol=LAYERED_FURNACE_RTOL)
+
+
+def test_a_mirror_coat_returns_what_it_takes(constant_lighting: tuple) -> None:
+    # A clearcoat of roughness 0 reflects c F(n.v) of a constant environment and
+    # takes the same fraction from the base: a white furnace stays white. The
+    # sheen is layered below the coat and (grey, as above) conserves energy too.
+    prefiltered, sh = constant_lighting
+    mu = jnp.array([0.2, 0.5, 0.9])
+    out = shade_ibl(
+        _layered(0.5, 1.0, coat_roughness=0.0),
+        jnp.array([0.0, 0.0, 1.0]),
+        _view(mu),
+        prefiltered=prefiltered,
+        irradiance=sh,
+        dfg_table=ibl.shipped_dfg_table(),
+        multiple_scattering="kulla_conty2017",
+    )
+    want = jnp.broadcast_to(RADIANCE, out.shape)
+    np.testing.assert_allclose(out, want, rtol=LAYERED_FURNACE_RTOL)
+
+
+def test_layers_scale_the_base_by_their_albedo(varying_lighting: tuple) -> None:
+    # Hand derivation of the albedo scaling over any environment: a coat over a
+    # black base (no diffuse, f0 = f90 = 0 through specular_factor 0) leaves only
+    # the coat, c E_coat times the prefiltered radiance at its roughness along
+    # the dominant direction; so the layered result minus the coat alone is the
+    # base scaled by 1 - c F(n.v).
+    prefiltered, sh, _ = varying_lighting
+    table = ibl.shipped_dfg_table()
+    mu = jnp.array([0.3, 0.7, 1.0])
+    n, v = jnp.array([0.0, 0.0, 1.0]), _view(mu)
+    kwargs = {"prefiltered": prefiltered, "irradiance": sh, "dfg_table": table}
+    base = brdf.MetallicRoughnessMaterial([0.7, 0.4, 0.2], 0.3, 0.5)
+    coat = {"clearcoat": 0.8, "clearcoat_perceptual_roughness": 0.4}
+    black = brdf.MetallicRoughnessMaterial(
+        [0.0, 0.0, 0.0], 0.0, 0.5, specular_factor=0.0, **coat
+    )
+    coated = dataclasses.replace(
+        base,
+        clearcoat=jnp.asarray(0.8),
+        clearcoat_perceptual_roughness=jnp.asarray(0.4),
+    )
+    fc = 0.8 * brdf.fresnel_schlick(mu, 0.04)
+    want = shade_ibl(base, n, v, **kwargs) * (1.0 - fc)[..., None] + shade_ibl(
+        black, n, v, **kwargs
+    )
+    got = shade_ibl(coated, n, v, **kwargs)
+    np.testing.assert_allclose(got, want, rtol=rtol(jnp.float32), atol=1e-6)
+
+
+def test_layers_of_zero_strength_are_the_base(varying_lighting: tuple) -> None:
+    prefiltered, sh, _ = varying_lighting
+    kwargs = {
+        "prefiltered": prefiltered,
+        "irradiance": sh,
+        "dfg_table": ibl.shipped_dfg_table(),
+    }
+    n, v = jnp.array([0.0, 0.0, 1.0]), _view(jnp.array([0.1, 0.6, 1.0]))
+    base = brdf.MetallicRoughnessMaterial([0.7, 0.4, 0.2], 0.3, 0.5)
+    off = dataclasses.replace(
+        base,
+        clearcoat=jnp.asarray(0.0),
+        clearcoat_perceptual_roughness=jnp.asarray(0.2),
+        sheen_color=jnp.zeros(3),
+        sheen_perceptual_roughness=jnp.asarray(0.5),
+    )
+    np.testing.assert_allclose(
+        shade_ibl(off, n, v, **kwargs), shade_ibl(base, n, v, **kwargs), rtol=1e-6
+    )
+
+
+def test_layer_gradients_are_finite_at_the_edges() -> None:
+    # Grazing and normal views, layer roughness 0 and 1, zero and full strength.
+    faces = jnp.broadcast_to(RADIANCE, (6, 8, 8, 3))
+    prefiltered, sh = prefilter(faces, size=8, num_samples=16), sh_project(faces)
+    mu, rough = np.meshgrid([0.0, 1e-3, 1.0], [0.0, 1.0], indexing="ij")
+    v = _view(jnp.asarray(mu, jnp.float32))
+
+    def loss(params: tuple) -> jax.Array:
+        coat, coat_rough, sheen, sheen_rough = params
+        m = brdf.MetallicRoughnessMaterial(
+            [0.5, 0.5, 0.5],
+            0.0,
+            0.5,
+            clearcoat=coat,
+            clearcoat_perceptual_roughness=coat_rough,
+            sheen_color=sheen,
+            sheen_perceptual_roughness=sheen_rough,
+        )
+        out = ibl.shade_ibl(
+            m,
+            jnp.array([0.0, 0.0, 1.0]),
+            v,
+            prefiltered=prefiltered,
+            irradiance=sh,
+            dfg_table=ibl.shipped_dfg_table(),
+        )
+        return jnp.sum(out)
+
+    r = jnp.asarray(rough, jnp.float32)
+    for strength in (0.0, 1.0):
+        params = (jnp.full(mu.shape, strength), r, jnp.full(3, strength), r)
+        grads = jax.jit(jax.grad(loss))(params)
+        for g in jax.tree_util.tree_leaves(grads):
+            assert bool(jnp.all(jnp.isfinite(g))), strength
+    # Both layers get a gradient at full strength.
+    assert float(jnp.sum(jnp.abs(grads[0]))) > 0
+    assert float(jnp.sum(jnp.abs(grads[2]))) > 0
+
+
 def test_shade_ibl_rejects_bad_options(
     table: ibl.DFGTable, constant_lighting: tuple
 ) -> None:
@@ -760,15 +912,25 @@ def test_shade_ibl_rejects_bad_options(
             dfg_table=table,
             multiple_scattering="bogus",
         )
-    coated = brdf.MetallicRoughnessMaterial(
+    anisotropic = brdf.MetallicRoughnessMaterial(
         base_color=[0.5, 0.5, 0.5],
         metallic=0.0,
         perceptual_roughness=0.5,
-        clearcoat=1.0,
+        anisotropy_strength=0.5,
     )
-    with pytest.raises(ValueError, match="clearcoat"):
+    with pytest.raises(ValueError, match="anisotropy_strength"):
         ibl.shade_ibl(
-            coated, z, z, prefiltered=prefiltered, irradiance=sh, dfg_table=table
+            anisotropic, z, z, prefiltered=prefiltered, irradiance=sh, dfg_table=table
+        )
+    sheen = brdf.MetallicRoughnessMaterial(
+        base_color=[0.5, 0.5, 0.5],
+        metallic=0.0,
+        perceptual_roughness=0.5,
+        sheen_color=[1.0, 1.0, 1.0],
+    )
+    with pytest.raises(ValueError, match="sheen column"):
+        ibl.shade_ibl(
+            sheen, z, z, prefiltered=prefiltered, irradiance=sh, dfg_table=table
         )
 
 

@@ -3,7 +3,9 @@ r"""Split-sum shading under an environment, and its occlusion terms.
 :func:`shade_ibl` lights a material by the split sum: the prefiltered radiance
 (:func:`jaxpbr.ibl.prefilter_specular`) times the specular albedo of the DFG table
 (:func:`jaxpbr.ibl.specular_albedo`), plus the diffuse term from irradiance
-(:func:`jaxpbr.ibl.sh_irradiance` or :func:`jaxpbr.ibl.irradiance_cube`).
+(:func:`jaxpbr.ibl.sh_irradiance` or :func:`jaxpbr.ibl.irradiance_cube`), with
+the material's sheen and clearcoat layered on top by albedo scaling (each layer
+a split sum of its own lobe, the layers below scaled by what it reflects).
 :func:`specular_dominant_direction` bends the lookup towards the normal,
 :func:`horizon_occlusion` and :func:`specular_occlusion_lagarde2014` attenuate the
 reflection. World frame, maps and units: :mod:`jaxpbr.ibl`; the approximation and
@@ -24,6 +26,7 @@ from jaxpbr import brdf, envmap
 from jaxpbr._math import dot, safe_normalize
 from jaxpbr.brdf._dfg import (
     DFGTable,
+    lookup_sheen_albedo,
     specular_albedo,
 )
 from jaxpbr.ibl._common import _as_float, _choose
@@ -36,13 +39,17 @@ from jaxpbr.ibl._prefilter import roughness_to_mip
 # there anyway (1e-4 is within 1/100 of a texel of a 128-texel table).
 _MIN_N_DOT_V = 1e-4
 
-# Material extensions shade_ibl does not light (their switching fields).
+# Material extensions shade_ibl does not light (their switching fields):
+# anisotropy would need a bent reflection vector and its own prefiltering,
+# diffuse transmission the irradiance from behind the surface.
 _IBL_UNSUPPORTED_EXTENSIONS = (
-    "clearcoat",
-    "sheen_color",
     "anisotropy_strength",
     "diffuse_transmission",
 )
+
+# Clearcoat f0: KHR_materials_clearcoat fixes the coat's index of refraction at
+# 1.5, f0 = ((1.5 - 1) / (1.5 + 1))^2 = 0.04.
+_CLEARCOAT_F0 = 0.04
 
 
 @jax.jit
@@ -227,14 +234,37 @@ def shade_ibl(
     :func:`specular_occlusion_lagarde2014` of the ambient occlusion ``a`` or 1;
     :math:`o_d` the diffuse occlusion or 1.
 
+    Layers, by albedo scaling (the glTF sample viewer's IBL, as the extensions
+    specify it): a sheen (KHR_materials_sheen) of colour :math:`c_s` and
+    perceptual roughness :math:`r_s` and then a clearcoat (KHR_materials_clearcoat)
+    of strength :math:`c` and perceptual roughness :math:`r_c` give
+
+    .. math::
+
+        L_s &= L_o\,\big(1 - \max(c_s)\,E_{sheen}(n\cdot v, r_s)\big)
+          + \bar L_h(r_s)\,c_s\,E_{sheen}(n\cdot v, r_s), \\
+        L &= L_s\,\big(1 - c\,F(n\cdot v)\big)
+          + \bar L_h(r_c)\,c\,E_{spec}(n\cdot v, r_c; f_0 = 0.04),
+
+    with :math:`E_{sheen}` the Charlie sheen albedo of the table
+    (:func:`lookup_sheen_albedo`), :math:`F` Schlick's Fresnel with
+    :math:`f_0 = 0.04` (the coat's ior of 1.5), the coat's single-scattering
+    albedo (:func:`specular_albedo`, ``"none"``) and :math:`\bar L_h(r)` the
+    prefiltered radiance at the layer's roughness, read along its dominant
+    direction and faded below the horizon as the base's (``dominant_direction``,
+    ``horizon``). The coat shares the base's normal (no clearcoat normal), and
+    neither layer is occluded by ``specular_occlusion``. A layer that is off
+    (``None``) costs nothing; at strength 0 it returns the base layer.
+
     The split sum is exact for a constant environment (up to the tables'
     accuracy) and otherwise assumes ``n = v = R`` in the prefilter (see
-    :func:`prefilter_specular`). Extensions (clearcoat, sheen, anisotropy,
-    diffuse transmission) are not handled and raise ``ValueError``.
+    :func:`prefilter_specular`). Anisotropy and diffuse transmission are not
+    handled and raise ``ValueError``.
 
     Args:
         material: A metallic-roughness (or specular-glossiness, converted)
-            material without extensions.
+            material, with or without sheen and clearcoat (a sheen needs the
+            table's sheen column: :func:`dfg_lut` with ``sheen=True``).
         n: Unit shading normal, world frame.
         v: Unit direction towards the viewer.
         prefiltered: From :func:`prefilter_specular` (RGB).
@@ -255,11 +285,13 @@ def shade_ibl(
 
     Raises:
         ValueError: For an unknown ``multiple_scattering`` name, a material with
-            extensions, or a prefiltered map that is not RGB.
+            anisotropy or diffuse transmission, a sheen without the table's sheen
+            column, or a prefiltered map that is not RGB.
 
     Gradient contract:
-        Differentiable in the material (through the DFG lookups, the mip level and
-        the dominant direction), in ``n`` and ``v`` (through the lookups:
+        Differentiable in the material, its layers' colours, strengths and
+        roughnesses included (through the DFG and sheen lookups, the mip levels
+        and the dominant directions), in ``n`` and ``v`` (through the lookups:
         piecewise smooth), and linear in the prefiltered and irradiance data (so
         through :func:`prefilter_specular` and :func:`sh_project` in the
         environment). Zero where clamped: ``n.v`` below 1e-4, perceptual
@@ -281,6 +313,15 @@ def shade_ibl(
         Ramamoorthi, Hanrahan. "An Efficient Representation for Irradiance
         Environment Maps". SIGGRAPH 2001. https://doi.org/10.1145/383259.383317
 
+        The Khronos Group. "KHR_materials_sheen" (albedo-scaling technique) and
+        "KHR_materials_clearcoat" (layering), glTF 2.0 extensions, and the glTF
+        Sample Viewer's ``ibl.glsl``.
+        https://github.com/KhronosGroup/glTF/tree/main/extensions/2.0/Khronos
+
+        Guy, Agopian. "Physically Based Rendering in Filament", section 4.9.4
+        (clear coat under image based lighting).
+        https://google.github.io/filament/Filament.html
+
     Examples:
         >>> from jaxpbr.ibl import dfg_lut, prefilter_specular, sh_project
         >>> table = dfg_lut(size=32, num_samples=256, sheen=False)
@@ -293,6 +334,14 @@ def shade_ibl(
         ...                 dfg_table=table, multiple_scattering="kulla_conty2017")
         >>> round(float(out[0]), 3)  # a white furnace: all the light comes back
         1.0
+        >>> coated = brdf.MetallicRoughnessMaterial(
+        ...     base_color=[0.0, 0.0, 0.0], metallic=0.0, perceptual_roughness=0.5,
+        ...     reflectance=0.0, clearcoat=1.0)
+        >>> out = shade_ibl(coated, z, z, prefiltered=prefiltered,
+        ...                 irradiance=sh_project(jnp.ones((8, 16, 3))),
+        ...                 dfg_table=table)
+        >>> round(float(out[0]), 2)  # only the coat reflects: its f0 at normal view
+        0.04
     """
     _choose(
         "multiple scattering mode", multiple_scattering, brdf.MULTIPLE_SCATTERING_MODES
@@ -308,6 +357,11 @@ def shade_ibl(
         raise ValueError(
             f"shade_ibl handles the base layer only; the material has "
             f"{', '.join(extensions)} set"
+        )
+    if material.sheen_color is not None and dfg_table.sheen is None:
+        raise ValueError(
+            "the material has a sheen but dfg_table has no sheen column; build it "
+            "with dfg_lut(sheen=True)"
         )
     if prefiltered.channels != 3:
         raise ValueError(
@@ -399,4 +453,36 @@ def _shade_ibl(
     if diffuse_occlusion is not None:
         od = jnp.broadcast_to(diffuse_occlusion.astype(dtype), batch)
         diffuse = diffuse * od[..., None]
-    return diffuse + specular
+    out = diffuse + specular
+
+    def layer_radiance(roughness: Array) -> Array:
+        # The prefiltered radiance of a layer's lobe, looked up as the base's.
+        r_layer = 2.0 * raw_n_dot_v[..., None] * n - v
+        if dominant_direction:
+            a = brdf.perceptual_roughness_to_alpha(roughness)
+            r_layer = specular_dominant_direction(n, r_layer, a)
+        lod = roughness_to_mip(roughness, num_levels=prefiltered.num_levels)
+        radiance = envmap.lookup_cube_trilinear(prefiltered, r_layer, lod)
+        radiance = radiance.astype(dtype)
+        if horizon:
+            radiance = radiance * horizon_occlusion(r_layer, n)[..., None]
+        return radiance
+
+    if m.sheen_color is not None:
+        assert m.sheen_perceptual_roughness is not None
+        sheen_roughness = m.sheen_perceptual_roughness
+        e_sheen = lookup_sheen_albedo(dfg_table, n_dot_v, sheen_roughness)
+        e_sheen = e_sheen.astype(dtype)
+        scale = 1.0 - jnp.max(m.sheen_color, axis=-1) * e_sheen
+        sheen = layer_radiance(sheen_roughness) * m.sheen_color * e_sheen[..., None]
+        out = out * scale[..., None] + sheen
+    if m.clearcoat is not None:
+        assert m.clearcoat_perceptual_roughness is not None
+        coat_roughness = m.clearcoat_perceptual_roughness
+        fc = brdf.fresnel_schlick(n_dot_v, _CLEARCOAT_F0) * m.clearcoat
+        e_coat = specular_albedo(
+            dfg_table, n_dot_v, coat_roughness, jnp.full(3, _CLEARCOAT_F0, dtype)
+        ).astype(dtype)
+        coat = layer_radiance(coat_roughness) * e_coat * m.clearcoat[..., None]
+        out = out * (1.0 - fc)[..., None] + coat
+    return out

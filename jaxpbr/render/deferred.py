@@ -30,10 +30,10 @@ are in the units of their radiance.
 matrices are :mod:`jaxpbr.raster`'s (OpenGL clip space).
 
 **Not modelled.** Point lights cast no shadows (they would need cube shadow
-maps); IBL and area lights shade the base layer, with clearcoat and sheen
-layered on IBL (below) but not on area lights; anisotropy is isotropic under
-IBL and area lights; ``MASK`` materials' discarded pixels show the background,
-not the surface behind them (a second layer would need depth peeling);
+maps); area lights shade the base layer; IBL shades clearcoat and sheen too
+(:func:`jaxpbr.ibl.shade_ibl`) but not diffuse transmission; anisotropy is
+isotropic under IBL and area lights; ``MASK`` materials' discarded pixels show
+the background, not the surface behind them (a second layer would need depth peeling);
 ``BLEND`` materials are opaque.
 
 References:
@@ -124,12 +124,6 @@ _ORBIT_DEPTH = 1.5
 _BATCH_AXIS = "batch"
 # Light type indices (jaxpbr.gltf.LIGHT_TYPES).
 _DIRECTIONAL, _POINT, _SPOT = (gltf.LIGHT_TYPES.index(t) for t in gltf.LIGHT_TYPES)
-# The split sum's n.v floor (as jaxpbr.ibl.shade_ibl's): the DFG tables start
-# there, and grazing pixels of a rasterised surface reach 0.
-_MIN_N_DOT_V = 1e-4
-# Clearcoat f0: an ior of 1.5 (KHR_materials_clearcoat: "the clearcoat layer's
-# index of refraction is fixed at 1.5").
-_CLEARCOAT_F0 = 0.04
 
 
 # ----------------------------------------------------------------------------------
@@ -421,62 +415,6 @@ def _base_layer(m: brdf.MetallicRoughnessMaterial) -> brdf.MetallicRoughnessMate
     )
 
 
-def _shade_environment(
-    m: brdf.MetallicRoughnessMaterial,
-    n: Array,
-    v: Array,
-    env: Environment,
-    occlusion: Array | None,
-    multiple_scattering: str,
-) -> Array:
-    # The base layer by the split sum (ibl.shade_ibl); the glTF sample viewer's
-    # layering for the extensions: sheen adds prefiltered radiance at the sheen
-    # roughness times sheen colour and albedo, and scales the base by
-    # 1 - max(sheen) E_sheen (KHR_materials_sheen, "albedo scaling"); a
-    # clearcoat adds its own split-sum specular (f0 = 0.04, the coat's normal
-    # taken as the base's) and scales what is below by 1 - c F_c(n.v)
-    # (KHR_materials_clearcoat; Filament section 4.9.4).
-    n_dot_v = jnp.clip(dot(n, v), _MIN_N_DOT_V, 1.0)
-
-    def prefiltered(roughness: Array) -> Array:
-        alpha = brdf.perceptual_roughness_to_alpha(roughness)
-        r = ibl.specular_dominant_direction(
-            n, 2.0 * dot(n, v)[..., None] * n - v, alpha
-        )
-        level = ibl.roughness_to_mip(roughness, num_levels=env.prefiltered.num_levels)
-        radiance = envmap.lookup_cube_trilinear(env.prefiltered, r, level)
-        return radiance * ibl.horizon_occlusion(r, n)[..., None]
-
-    out = ibl.shade_ibl(
-        _base_layer(m),
-        n,
-        v,
-        prefiltered=env.prefiltered,
-        irradiance=env.irradiance,
-        dfg_table=env.dfg_table,
-        multiple_scattering=multiple_scattering,
-        specular_occlusion=occlusion,
-        diffuse_occlusion=occlusion,
-    )
-    if m.sheen_color is not None:
-        assert m.sheen_perceptual_roughness is not None
-        sheen_roughness = m.sheen_perceptual_roughness
-        e_sheen = ibl.lookup_sheen_albedo(env.dfg_table, n_dot_v, sheen_roughness)
-        scale = 1.0 - jnp.max(m.sheen_color, axis=-1) * e_sheen
-        sheen = prefiltered(sheen_roughness) * m.sheen_color * e_sheen[..., None]
-        out = out * scale[..., None] + sheen
-    if m.clearcoat is not None:
-        assert m.clearcoat_perceptual_roughness is not None
-        coat_roughness = m.clearcoat_perceptual_roughness
-        fc = brdf.fresnel_schlick(n_dot_v, _CLEARCOAT_F0) * m.clearcoat
-        e_coat = ibl.specular_albedo(
-            env.dfg_table, n_dot_v, coat_roughness, jnp.full(3, _CLEARCOAT_F0)
-        )
-        coat = prefiltered(coat_roughness) * e_coat * m.clearcoat[..., None]
-        out = out * (1.0 - fc)[..., None] + coat
-    return out * env.intensity
-
-
 def _area_light_groups(area_lights: Any) -> list[Any]:
     """``area_lights`` as a list of light batches, each with one batch axis."""
     if area_lights is None:
@@ -527,9 +465,9 @@ def shade_gbuffer(
     extensions, compensated for multiple scattering), each weighted by its
     shadow visibility :math:`V_k` (e.g. :func:`jaxpbr.render.shadow.shadow_visibility`);
     the area lights (:func:`jaxpbr.ltc.shade_area_light`, base layer: specular
-    and Lambert); the environment (:func:`jaxpbr.ibl.shade_ibl`, occluded by
-    the G-buffer's ambient occlusion, with the clearcoat and sheen layered on
-    top as the glTF sample viewer does, times :attr:`Environment.intensity`);
+    and Lambert); the environment (:func:`jaxpbr.ibl.shade_ibl`, the base layer
+    with its sheen and clearcoat, occluded by the G-buffer's ambient occlusion,
+    times :attr:`Environment.intensity`);
     and the emission. Background pixels get ``background``, or the environment
     seen along ``-v`` (black without either).
 
@@ -706,9 +644,27 @@ def shade_gbuffer(
             out, _ = jax.lax.scan(step, out, group)
 
     if environment is not None:
-        out = out + _shade_environment(
-            m, n, v, environment, occlusion, multiple_scattering
-        ).astype(dtype)
+        # Every layer by the split sum (sheen and clearcoat by albedo scaling),
+        # isotropically and without diffuse transmission (not modelled under IBL).
+        isotropic = dataclasses.replace(
+            m,
+            anisotropy_strength=None,
+            anisotropy_rotation=None,
+            diffuse_transmission=None,
+            diffuse_transmission_color=None,
+        )
+        lit = ibl.shade_ibl(
+            isotropic,
+            n,
+            v,
+            prefiltered=environment.prefiltered,
+            irradiance=environment.irradiance,
+            dfg_table=environment.dfg_table,
+            multiple_scattering=multiple_scattering,
+            specular_occlusion=occlusion,
+            diffuse_occlusion=occlusion,
+        )
+        out = out + (lit * environment.intensity).astype(dtype)
     if emissive is not None:
         out = out + emissive.astype(dtype)
 

@@ -273,6 +273,39 @@ def test_clearcoat_and_sheen_layers_under_ibl(furnace):
     np.testing.assert_allclose(out[0, :, 0], e_sheen, rtol=0.03)
 
 
+def test_environment_term_is_shade_ibl_of_every_layer(furnace):
+    # The renderer adds shade_ibl of the G-buffer's material (sheen and clearcoat
+    # included, layered by shade_ibl), occluded by the G-buffer's ambient
+    # occlusion, times the intensity.
+    n = _hemisphere_normals()[None]
+    m = brdf.MetallicRoughnessMaterial(
+        [0.8, 0.5, 0.2],
+        0.2,
+        0.5,
+        clearcoat=0.7,
+        clearcoat_perceptual_roughness=0.2,
+        sheen_color=[0.6, 0.3, 0.9],
+        sheen_perceptual_roughness=0.4,
+    )
+    occlusion = jnp.linspace(0.2, 1.0, 6)[None]
+    g = _scene_gbuffer(np.zeros((1, 6, 3)), n, m, occlusion=occlusion)
+    env = dataclasses.replace(furnace, intensity=jnp.asarray(3.0))
+    v = jnp.broadcast_to(jnp.array([0.0, 0.6, 0.8]), (1, 6, 3))
+    got = deferred.shade_gbuffer(g, v, environment=env)
+    want = 3.0 * ibl.shade_ibl(
+        m,
+        n,
+        v,
+        prefiltered=env.prefiltered,
+        irradiance=env.irradiance,
+        dfg_table=env.dfg_table,
+        multiple_scattering="kulla_conty2017",
+        specular_occlusion=occlusion,
+        diffuse_occlusion=occlusion,
+    )
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+
+
 def test_area_lights_match_ltc_and_emission_adds():
     n = _hemisphere_normals()[None]
     m = brdf.MetallicRoughnessMaterial([0.5, 0.5, 0.5], 0.0, 0.5)
