@@ -31,7 +31,7 @@ from jaxpbr.brdf import (
 )
 from jaxpbr.compilation import enable_compilation_cache as enable_compilation_cache
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "MetallicRoughnessMaterial",
