@@ -369,6 +369,18 @@ def cross_compensated(n: Array, hi: Array, lo: Array) -> Array:
     )
 
 
+def float_dtype(dtype: Any) -> np.dtype:
+    """The floating dtype JAX uses for ``dtype`` (float64 is float32 without x64).
+
+    Raises:
+        ValueError: If ``dtype`` is not a floating dtype.
+    """
+    canonical = jax.dtypes.canonicalize_dtype(dtype)
+    if not jnp.issubdtype(canonical, jnp.floating):
+        raise ValueError(f"dtype must be a floating dtype, got {canonical}.")
+    return np.dtype(canonical)
+
+
 def is_concrete(x: Any) -> bool:
     """Whether ``x`` has a value now (not a tracer), so its range can be checked.
 

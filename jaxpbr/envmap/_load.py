@@ -11,8 +11,7 @@ import numpy as np
 from jax.typing import DTypeLike
 from jaxtyping import Array, Float
 
-from jaxpbr import io
-from jaxpbr.envmap._mappings import _float_dtype
+from jaxpbr import _math, io
 
 # --------------------------------------------------------------------------------
 # Loading
@@ -60,7 +59,7 @@ def load_environment(
         ((2, 4, 3), dtype('float32'), 1.0)
     """
     file = Path(path)
-    dtype = _float_dtype(dtype)
+    dtype = _math.float_dtype(dtype)
     image = io.read_image(file)
     height, width, channels = image.shape
     if channels != 3:
@@ -80,4 +79,4 @@ def load_environment(
         )
     # device_put of the converted NumPy array: jnp.asarray would run (and first
     # compile) a program per shape.
-    return jax.device_put(np.asarray(image, dtype=_float_dtype(dtype)))
+    return jax.device_put(np.asarray(image, dtype=_math.float_dtype(dtype)))

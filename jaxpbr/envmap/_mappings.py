@@ -10,10 +10,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.typing import DTypeLike
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from jaxpbr import _math
@@ -43,14 +41,6 @@ _FACE_FRAMES = np.array(
 # --------------------------------------------------------------------------------
 # Small helpers
 # --------------------------------------------------------------------------------
-
-
-def _float_dtype(dtype: DTypeLike) -> np.dtype:
-    # Canonicalise first: float64 without x64 becomes float32.
-    canonical = jax.dtypes.canonicalize_dtype(dtype)
-    if not jnp.issubdtype(canonical, jnp.floating):
-        raise ValueError(f"dtype must be a floating dtype, got {canonical}.")
-    return np.dtype(canonical)
 
 
 def _image_dtype(*arrays: Any) -> np.dtype:

@@ -23,12 +23,12 @@ import numpy as np
 from jax.typing import DTypeLike
 from jaxtyping import Array, Float
 
+from jaxpbr import _math
 from jaxpbr.envmap._mappings import (
     _FACE_FRAMES,
     _PI,
     _TWO_PI,
     _check_size,
-    _float_dtype,
 )
 
 # --------------------------------------------------------------------------------
@@ -144,8 +144,8 @@ def cube_texel_directions(
     """
     size = _check_size("size", size)
     if 6 * size * size <= _MAX_BAKED_TEXELS:
-        return jnp.asarray(_np_cube_directions(size), _float_dtype(dtype))
-    return _cube_directions(size, _float_dtype(dtype))
+        return jnp.asarray(_np_cube_directions(size), _math.float_dtype(dtype))
+    return _cube_directions(size, _math.float_dtype(dtype))
 
 
 def equirect_texel_directions(
@@ -175,8 +175,8 @@ def equirect_texel_directions(
     """
     height = _check_size("height", height)
     if 2 * height * height <= _MAX_BAKED_TEXELS:
-        return jnp.asarray(_np_equirect_directions(height), _float_dtype(dtype))
-    return _equirect_directions(height, _float_dtype(dtype))
+        return jnp.asarray(_np_equirect_directions(height), _math.float_dtype(dtype))
+    return _equirect_directions(height, _math.float_dtype(dtype))
 
 
 def _np_cube_solid_angles(size: int) -> np.ndarray:
@@ -232,7 +232,7 @@ def cube_texel_solid_angles(
     """
     size = _check_size("size", size)
     # Every face is the same: one face is the constant, broadcast in the program.
-    face = jnp.asarray(_np_cube_solid_angles(size)[0], _float_dtype(dtype))
+    face = jnp.asarray(_np_cube_solid_angles(size)[0], _math.float_dtype(dtype))
     return jnp.broadcast_to(face, (6, size, size))
 
 
@@ -267,5 +267,5 @@ def equirect_texel_solid_angles(
     rows = _np_equirect_row_solid_angles(height)
     # Broadcast in the program: a traced caller holds the (height,) column as a
     # constant, not the (height, width) image of it.
-    column = jnp.asarray(rows[:, None], _float_dtype(dtype))
+    column = jnp.asarray(rows[:, None], _math.float_dtype(dtype))
     return jnp.broadcast_to(column, (height, 2 * height))

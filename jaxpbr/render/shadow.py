@@ -232,7 +232,7 @@ def _check_direction(name: str, x: Array) -> None:
             raise ValueError(f"{name} must be a finite, non-zero vector, got {host}")
 
 
-def _float_dtype(*xs: Array) -> jnp.dtype:
+def _result_float_dtype(*xs: Array) -> jnp.dtype:
     dtype = jnp.result_type(*xs)
     if not jnp.issubdtype(dtype, jnp.floating):
         dtype = jnp.result_type(float)
@@ -316,7 +316,7 @@ def directional_shadow_matrix(
     _check_vectors("center", center)
     if _math.is_concrete(radius) and not bool(jnp.all(radius > 0)):
         raise ValueError(f"radius must be positive, got {radius}")
-    dtype = _float_dtype(direction, center, radius)
+    dtype = _result_float_dtype(direction, center, radius)
     batch = jnp.broadcast_shapes(direction.shape[:-1], center.shape[:-1], radius.shape)
     d = _math.safe_normalize(jnp.broadcast_to(direction, (*batch, 3)).astype(dtype))
     c = jnp.broadcast_to(center, (*batch, 3)).astype(dtype)
@@ -407,7 +407,7 @@ def spot_shadow_matrix(
             )
     near = jnp.asarray(near)
     far = jnp.asarray(far)
-    dtype = _float_dtype(position, direction, angle, near, far)
+    dtype = _result_float_dtype(position, direction, angle, near, far)
     batch = jnp.broadcast_shapes(
         position.shape[:-1], direction.shape[:-1], angle.shape, near.shape, far.shape
     )
@@ -502,7 +502,7 @@ def render_shadow_map(
     if pos.ndim < 2 or pos.shape[-1] != 3:
         raise ValueError(f"positions must have shape (..., V, 3), got {pos.shape}")
     height, width = _math.check_resolution(resolution)
-    dtype = _float_dtype(matrix, pos)
+    dtype = _result_float_dtype(matrix, pos)
     clip = transform_points(matrix.astype(dtype), pos.astype(dtype))
     vis = rasterize(
         clip,
@@ -651,7 +651,7 @@ def shadow_visibility(
     }
     for name, value in biases.items():
         _check_bias(name, value)
-    dtype = _float_dtype(p, n, depth, matrix)
+    dtype = _result_float_dtype(p, n, depth, matrix)
     map_batch = matrix.shape[:-2]
     batch = jnp.broadcast_shapes(
         map_batch,

@@ -17,6 +17,8 @@ import numpy as np
 from jax.typing import DTypeLike
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray, UInt32
 
+from jaxpbr import _math
+
 # Largest number of points the 32-bit index arithmetic below can address.
 _MAX_NUM_SAMPLES = 2**32
 
@@ -70,15 +72,6 @@ def _sequence_indices(
     if num_samples == 0:
         return index
     return index + np.uint32(start + first)
-
-
-def _float_dtype(dtype: DTypeLike) -> np.dtype:
-    # Canonicalise first: float64 without x64 becomes float32, and the mantissa
-    # width used by the conversions below must be that of the dtype really used.
-    canonical = jax.dtypes.canonicalize_dtype(dtype)
-    if not jnp.issubdtype(canonical, jnp.floating):
-        raise ValueError(f"dtype must be a floating dtype, got {canonical}.")
-    return np.dtype(canonical)
 
 
 def _below_one(x: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
@@ -197,7 +190,7 @@ def hammersley(
         [[0.0, 0.0], [0.25, 0.5], [0.5, 0.25], [0.75, 0.75]]
     """
     index = _sequence_indices(num_samples, 0)
-    dtype = _float_dtype(dtype)
+    dtype = _math.float_dtype(dtype)
     # i / N rounds to 1.0 for i = N - 1 once N exceeds 2^p (p the mantissa width).
     first = _below_one(index.astype(dtype) / jnp.asarray(num_samples, dtype))
     second = _unit_float(_reverse_bits_u32(index), None, dtype)
@@ -251,7 +244,7 @@ def sobol_2d(
         [[0.0, 0.0], [0.5, 0.5], [0.75, 0.25], [0.25, 0.75]]
     """
     index = _sequence_indices(num_samples, start)
-    dtype = _float_dtype(dtype)
+    dtype = _math.float_dtype(dtype)
     gray = index ^ (index >> 1)
     first = _reverse_bits_u32(gray)
     second = jnp.zeros_like(gray)
@@ -313,7 +306,7 @@ def r2_sequence(
         [0.254878, 0.06984]
     """
     n = _sequence_indices(num_samples, start, first=1)
-    dtype = _float_dtype(dtype)
+    dtype = _math.float_dtype(dtype)
     # offset mod 1 rounded to a 96-bit binary fraction (error at most 2^-97).
     seed = round((Fraction(float(offset)) % 1) * 2**96) % 2**96
     seed_words = [np.uint32((seed >> shift) & 0xFFFFFFFF) for shift in (64, 32, 0)]
@@ -396,4 +389,4 @@ def uniform_2d(
     """
     if isinstance(shape, int):
         shape = (shape,)
-    return jax.random.uniform(key, (*shape, 2), dtype=_float_dtype(dtype))
+    return jax.random.uniform(key, (*shape, 2), dtype=_math.float_dtype(dtype))
